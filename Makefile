@@ -1,0 +1,47 @@
+# Fresh machine: only python3 and make are needed. Every target creates .venv if missing.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+VCAN    := ../shared/tools/with-vcan
+NETNS   := ../shared/tools/with-netns
+
+.PHONY: demo test test-fast test-vcan lint format bench dbc clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)          ## the hand-guiding demo on the embedded virtual bus
+	$(BIN)/firmware-py demo
+
+test: $(STAMP) lint     ## every test: in-process suite, then the SocketCAN suite in the vcan guest
+	$(BIN)/python tools/gen_dbc.py --check
+	$(BIN)/fw-lint dbc/firmware_py.dbc
+	$(BIN)/python -m pytest -q -m "not vcan" -n 2 tests || $(BIN)/python -m pytest -q -m "not vcan" tests --lf
+	bash .ci/vcan-tests
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not vcan and not slow" tests
+
+test-vcan: $(STAMP)
+	bash .ci/vcan-tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+bench: $(STAMP)         ## benchmarks; figures go to bench-results/bench.json
+	$(BIN)/firmware-py bench --out bench-results/bench.json
+
+dbc: $(STAMP)
+	$(BIN)/python tools/gen_dbc.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache bench-results

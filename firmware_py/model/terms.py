@@ -1,0 +1,547 @@
+"""Compensation terms: each is a small physical effect, linear in its coefficients.
+
+A term maps the joint state to a current [A]: ``current = regressors(state) @ coefs``. The same
+term serves three users: the control loop (``value``, scalar, fast), the fit (``regressors``,
+vectorised) and the diagnosis (``effect``, ``group`` and ``signature`` say what it is).
+Nonlinear shape parameters (a Stribeck velocity, a cogging period) are ``hyper`` and are
+searched outside the linear fit, within ``hyper_bounds``.
+
+State arrays (all numpy, same length): q [rad], qd [rad/s], qdd [rad/s²], temp [°C],
+ig [A] (the model's gravity current at q, filled in by the model), i_cmd [A] (may be absent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, ClassVar
+
+import numpy as np
+
+State = Mapping[str, np.ndarray]
+
+DEFAULT_SMOOTH_VELOCITY = 0.01  # rad/s: Coulomb sign is smoothed over about ±0.6 °/s
+
+
+class Group(StrEnum):
+    """How a term enters the command: I_cmd = static + gravity + ξ·friction + electrical."""
+
+    STATIC = "static"  # offsets and position ripple: always compensated (except mode off)
+    GRAVITY = "gravity"
+    FRICTION = "friction"  # scaled by ξ in lfzg, full in zfzg, absent in gravity mode
+    ELECTRICAL = "electrical"  # back-EMF: compensated with friction
+    INERTIA = "inertia"  # explains measurements, never commanded (ZFZG leaves inertia)
+
+
+@dataclass(frozen=True)
+class Signature:
+    """Where an effect lives, for the diagnosis: its axis, parity and plausible size."""
+
+    axis: str  # "qd", "q", "temp", "qdd", "i_cmd", "none"
+    parity_qd: str  # "odd", "even", "none"
+    parity_g: str  # "odd", "even", "none"
+    magnitude_A: float  # a plausible magnitude at the link, in motor current
+
+
+def smooth_sign(v: np.ndarray | float, eps: float) -> np.ndarray | float:
+    """sign(v), smoothed with tanh over ±eps so friction compensation does not chatter."""
+    if isinstance(v, float | int):
+        return math.tanh(v / eps)
+    return np.tanh(np.asarray(v) / eps)
+
+
+@dataclass
+class Term:
+    """Base class. Subclasses set ``effect``, ``group``, ``coef_names`` and implement
+    ``regressors`` (vectorised) and ``value`` (scalar, for the loop)."""
+
+    coefs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hyper: dict[str, float] = field(default_factory=dict)
+
+    effect: ClassVar[str] = ""
+    group: ClassVar[Group] = Group.FRICTION
+    signature: ClassVar[Signature] = Signature("none", "none", "none", 0.0)
+    needs: ClassVar[tuple[str, ...]] = ("qd",)
+    default_hyper: ClassVar[dict[str, float]] = {}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {}
+
+    def __post_init__(self) -> None:
+        self.hyper = {**self.default_hyper, **self.hyper}
+        n = len(self.coef_names)
+        self.coefs = np.zeros(n) if len(self.coefs) == 0 else np.asarray(self.coefs, float)
+        if self.coefs.shape != (n,):
+            raise ValueError(f"{self.effect}: expected {n} coefficients {self.coef_names}")
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def regressors(self, s: State) -> np.ndarray:
+        """(n, k) matrix whose columns multiply the k coefficients."""
+        raise NotImplementedError
+
+    def predict(self, s: State) -> np.ndarray:
+        return self.regressors(s) @ self.coefs
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        """Scalar current for the control loop (no qdd, no i_cmd: those are not commanded)."""
+        raise NotImplementedError
+
+    # --- serialisation ------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"effect": self.effect}
+        d.update(self.options())
+        d["coefs"] = {n: float(c) for n, c in zip(self.coef_names, self.coefs, strict=True)}
+        if self.hyper:
+            d["hyper"] = dict(self.hyper)
+        return d
+
+    def options(self) -> dict[str, Any]:
+        """Structural options (not fitted), written to the model file."""
+        return {}
+
+    def copy(self) -> Term:
+        return type(self)(**self.options(), coefs=self.coefs.copy(), hyper=dict(self.hyper))
+
+
+def _qd(s: State) -> np.ndarray:
+    return np.asarray(s["qd"], float)
+
+
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Offset(Term):
+    """A constant current, e.g. a Hall-sensor offset."""
+
+    effect: ClassVar[str] = "offset"
+    group: ClassVar[Group] = Group.STATIC
+    signature: ClassVar[Signature] = Signature("none", "even", "even", 0.05)
+    needs: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("offset_A",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        return np.ones((len(s["q"]), 1))
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return float(self.coefs[0])
+
+
+@dataclass
+class Gravity(Term):
+    """a·cos q + b·sin q. Seed 000's Ic·cos(q − q0) and seed 001's m·g·(L/2)·sin(q) are both this
+    form; ``from_ic`` and ``from_mass`` convert."""
+
+    effect: ClassVar[str] = "gravity"
+    group: ClassVar[Group] = Group.GRAVITY
+    signature: ClassVar[Signature] = Signature("q", "even", "odd", 1.0)
+    needs: ClassVar[tuple[str, ...]] = ("q",)
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("cos_A", "sin_A")
+
+    @classmethod
+    def from_ic(cls, ic: float, q0: float = 0.0) -> Gravity:
+        """Ic·cos(q − q0): Ic is the current that holds the link level (seed 000, eq. 9)."""
+        return cls(coefs=np.array([ic * math.cos(q0), ic * math.sin(q0)]))
+
+    @classmethod
+    def from_mass(
+        cls, mass: float, lever: float, kt: float, ratio: float, zero: float = 0.0, g0: float = 9.81
+    ) -> Gravity:
+        """m·g·l·sin(q − zero) / (Kt·N): a point mass at ``lever`` from the axis (seed 001, eq. 19)."""
+        a = mass * g0 * lever / (kt * ratio)
+        return cls(coefs=np.array([-a * math.sin(zero), a * math.cos(zero)]))
+
+    @property
+    def ic(self) -> float:
+        return float(math.hypot(*self.coefs))
+
+    def regressors(self, s: State) -> np.ndarray:
+        q = np.asarray(s["q"], float)
+        return np.column_stack([np.cos(q), np.sin(q)])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return float(self.coefs[0] * math.cos(q) + self.coefs[1] * math.sin(q))
+
+
+@dataclass
+class Coulomb(Term):
+    """Coulomb friction current c·sign(qd), smoothed; ``directional`` fits c+ and c− apart."""
+
+    directional: bool = False
+    effect: ClassVar[str] = "coulomb"
+    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.3)
+    default_hyper: ClassVar[dict[str, float]] = {"smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("pos_A", "neg_A") if self.directional else ("coulomb_A",)
+
+    def options(self) -> dict[str, Any]:
+        return {"directional": self.directional}
+
+    def regressors(self, s: State) -> np.ndarray:
+        sg = smooth_sign(_qd(s), self.hyper["smooth_rad_s"])
+        if self.directional:
+            return np.column_stack([np.maximum(sg, 0.0), np.minimum(sg, 0.0)])
+        return sg[:, None]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        sg = math.tanh(qd / self.hyper["smooth_rad_s"])
+        if self.directional:
+            return float(self.coefs[0] * max(sg, 0.0) + self.coefs[1] * min(sg, 0.0))
+        return float(self.coefs[0] * sg)
+
+
+@dataclass
+class SpeedPolynomial(Term):
+    """Friction current as a polynomial in speed, applied with the sign of qd:
+    Σ p_k·|qd/v_scale|^k·sign(qd). Powers (1,) is plain viscous friction; (2, 3), i.e.
+    |qd|·qd and qd³, is the nonlinear viscous rise past 30–35 °/s (seed 001); (0, 1, 2, 3)
+    with a normalised speed is seed 000's eq. 18."""
+
+    powers: tuple[int, ...] = (1,)
+    v_scale: float = 1.0
+    effect: ClassVar[str] = "speed_poly"
+    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    default_hyper: ClassVar[dict[str, float]] = {"smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    def __post_init__(self) -> None:
+        self.powers = tuple(int(p) for p in self.powers)
+        super().__post_init__()
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return tuple(f"p{p}_A" for p in self.powers)
+
+    def options(self) -> dict[str, Any]:
+        return {"powers": list(self.powers), "v_scale": self.v_scale}
+
+    def regressors(self, s: State) -> np.ndarray:
+        qd = _qd(s)
+        x = np.abs(qd) / self.v_scale
+        sg = smooth_sign(qd, self.hyper["smooth_rad_s"]) if 0 in self.powers else np.sign(qd)
+        return np.column_stack([x**p * (sg if p == 0 else np.sign(qd)) for p in self.powers])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        x = abs(qd) / self.v_scale
+        sg = math.copysign(1.0, qd) if qd else 0.0
+        total = 0.0
+        for p, c in zip(self.powers, self.coefs, strict=True):
+            total += c * (math.tanh(qd / self.hyper["smooth_rad_s"]) if p == 0 else x**p * sg)
+        return float(total)
+
+
+@dataclass
+class Viscous(SpeedPolynomial):
+    """Linear viscous friction current, Fv·qd."""
+
+    effect: ClassVar[str] = "viscous"
+
+
+@dataclass
+class ViscousNonlinear(SpeedPolynomial):
+    """|qd|·qd and qd³: friction that rises faster than linear at speed (seed 001's failure)."""
+
+    powers: tuple[int, ...] = (2, 3)
+    effect: ClassVar[str] = "viscous_nonlinear"
+    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+
+
+@dataclass
+class Stribeck(Term):
+    """Extra friction near zero speed: ΔF·exp(−|qd/vs|^α)·sign(qd); vs is searched."""
+
+    effect: ClassVar[str] = "stribeck"
+    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    default_hyper: ClassVar[dict[str, float]] = {
+        "vs_rad_s": 0.05,
+        "alpha": 1.0,
+        "smooth_rad_s": DEFAULT_SMOOTH_VELOCITY,
+    }
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"vs_rad_s": (0.002, 3.0)}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("stribeck_A",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        qd = _qd(s)
+        h = self.hyper
+        return (np.exp(-(np.abs(qd / h["vs_rad_s"]) ** h["alpha"])) * smooth_sign(qd, h["smooth_rad_s"]))[
+            :, None
+        ]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        h = self.hyper
+        return float(
+            self.coefs[0]
+            * math.exp(-(abs(qd / h["vs_rad_s"]) ** h["alpha"]))
+            * math.tanh(qd / h["smooth_rad_s"])
+        )
+
+
+@dataclass
+class LoadFriction(Term):
+    """Friction growing with the transmitted load: μ·|ig|·sign(qd), as in harmonic drives."""
+
+    effect: ClassVar[str] = "load_friction"
+    signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.1)
+    needs: ClassVar[tuple[str, ...]] = ("q", "qd")
+    default_hyper: ClassVar[dict[str, float]] = {"smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("mu",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        return (np.abs(s["ig"]) * smooth_sign(_qd(s), self.hyper["smooth_rad_s"]))[:, None]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return float(self.coefs[0] * abs(ig) * math.tanh(qd / self.hyper["smooth_rad_s"]))
+
+
+@dataclass
+class CoulombGravityPoly(Term):
+    """Seed 000, eq. 19: the Coulomb current (ccw − cw) as a·Ig² + b·|Ig| + c of the gravity
+    current. Half of it opposes motion: value = ½·(a·Ig² + b·|Ig| + c)·sign(qd)."""
+
+    effect: ClassVar[str] = "coulomb_gravity_poly"
+    signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.3)
+    needs: ClassVar[tuple[str, ...]] = ("q", "qd")
+    default_hyper: ClassVar[dict[str, float]] = {"smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("a_per_A", "b", "c_A")
+
+    def regressors(self, s: State) -> np.ndarray:
+        g = np.abs(s["ig"])
+        sg = 0.5 * smooth_sign(_qd(s), self.hyper["smooth_rad_s"])
+        return np.column_stack([g * g * sg, g * sg, sg])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        g = abs(ig)
+        a, b, c = self.coefs
+        return float(0.5 * (a * g * g + b * g + c) * math.tanh(qd / self.hyper["smooth_rad_s"]))
+
+
+@dataclass
+class AgainstGravity(Term):
+    """Seed 001's τ_fg (eqs. 14–15, 23): extra friction only while lifting (ΔU > 0, i.e. qd and
+    the gravity current share a sign): w·(c_v·qd + c_q·q + c_0·sign(qd))."""
+
+    effect: ClassVar[str] = "against_gravity"
+    signature: ClassVar[Signature] = Signature("qd", "odd", "odd", 0.2)
+    needs: ClassVar[tuple[str, ...]] = ("q", "qd")
+    default_hyper: ClassVar[dict[str, float]] = {"smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("cv_A_s_per_rad", "cq_A_per_rad", "c0_A")
+
+    def regressors(self, s: State) -> np.ndarray:
+        qd = _qd(s)
+        w = (qd * np.asarray(s["ig"]) > 0).astype(float)
+        sg = smooth_sign(qd, self.hyper["smooth_rad_s"])
+        return np.column_stack([w * qd, w * np.asarray(s["q"], float), w * sg])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        if qd * ig <= 0:
+            return 0.0
+        cv, cq, c0 = self.coefs
+        return float(cv * qd + cq * q + c0 * math.tanh(qd / self.hyper["smooth_rad_s"]))
+
+
+@dataclass
+class LookupTable(Term):
+    """A 1-D table over q or qd with linear interpolation; the table values are the
+    coefficients (hat-function regressors), so it fits by the same least squares."""
+
+    axis: str = "qd"
+    breakpoints: tuple[float, ...] = (-1.0, 0.0, 1.0)
+    table_group: str = "friction"
+    effect: ClassVar[str] = "table"
+
+    def __post_init__(self) -> None:
+        if self.axis not in ("q", "qd"):
+            raise ValueError("a lookup table is over 'q' or 'qd'")
+        self.breakpoints = tuple(float(b) for b in self.breakpoints)
+        if len(self.breakpoints) < 2 or any(np.diff(self.breakpoints) <= 0):
+            raise ValueError("lookup breakpoints must be at least two, strictly increasing")
+        super().__post_init__()
+
+    @property
+    def group(self) -> Group:  # type: ignore[override]
+        return Group(self.table_group)
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return tuple(f"at_{i}_A" for i in range(len(self.breakpoints)))
+
+    def options(self) -> dict[str, Any]:
+        return {"axis": self.axis, "breakpoints": list(self.breakpoints), "table_group": self.table_group}
+
+    def regressors(self, s: State) -> np.ndarray:
+        x = np.clip(np.asarray(s[self.axis], float), self.breakpoints[0], self.breakpoints[-1])
+        eye = np.eye(len(self.breakpoints))
+        return np.column_stack([np.interp(x, self.breakpoints, eye[k]) for k in range(len(eye))])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        x = q if self.axis == "q" else qd
+        return float(np.interp(x, self.breakpoints, self.coefs))
+
+
+@dataclass
+class Cogging(Term):
+    """Ripple periodic in position: Σ_k a_k·sin(k·c·q) + b_k·cos(k·c·q), with c cycles per joint
+    revolution (searched from the residual's spatial spectrum)."""
+
+    harmonics: int = 1
+    effect: ClassVar[str] = "cogging"
+    group: ClassVar[Group] = Group.STATIC
+    signature: ClassVar[Signature] = Signature("q", "none", "none", 0.05)
+    needs: ClassVar[tuple[str, ...]] = ("q",)
+    default_hyper: ClassVar[dict[str, float]] = {"cycles_per_rev": 160.0}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"cycles_per_rev": (1.0, 10000.0)}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return tuple(n for k in range(1, self.harmonics + 1) for n in (f"sin{k}_A", f"cos{k}_A"))
+
+    def options(self) -> dict[str, Any]:
+        return {"harmonics": self.harmonics}
+
+    def regressors(self, s: State) -> np.ndarray:
+        q = np.asarray(s["q"], float)
+        c = self.hyper["cycles_per_rev"]
+        cols = []
+        for k in range(1, self.harmonics + 1):
+            cols += [np.sin(k * c * q), np.cos(k * c * q)]
+        return np.column_stack(cols)
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        c = self.hyper["cycles_per_rev"]
+        total = 0.0
+        for k in range(1, self.harmonics + 1):
+            total += self.coefs[2 * k - 2] * math.sin(k * c * q) + self.coefs[2 * k - 1] * math.cos(k * c * q)
+        return float(total)
+
+
+@dataclass
+class Temperature(Term):
+    """Friction that changes as the joint warms: (T − T0)·qd and (T − T0)·sign(qd)."""
+
+    effect: ClassVar[str] = "temperature"
+    signature: ClassVar[Signature] = Signature("temp", "odd", "even", 0.05)
+    needs: ClassVar[tuple[str, ...]] = ("qd", "temp")
+    default_hyper: ClassVar[dict[str, float]] = {"t0_C": 25.0, "smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("viscous_A_s_per_rad_K", "coulomb_A_per_K")
+
+    def regressors(self, s: State) -> np.ndarray:
+        dt = np.asarray(s["temp"], float) - self.hyper["t0_C"]
+        qd = _qd(s)
+        return np.column_stack([dt * qd, dt * smooth_sign(qd, self.hyper["smooth_rad_s"])])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        dt = temp - self.hyper["t0_C"]
+        return float(dt * (self.coefs[0] * qd + self.coefs[1] * math.tanh(qd / self.hyper["smooth_rad_s"])))
+
+
+@dataclass
+class Inertia(Term):
+    """J·qdd in current units. It explains measurements; the controller never commands it."""
+
+    effect: ClassVar[str] = "inertia"
+    group: ClassVar[Group] = Group.INERTIA
+    signature: ClassVar[Signature] = Signature("qdd", "none", "none", 0.1)
+    needs: ClassVar[tuple[str, ...]] = ("qdd",)
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("inertia_A_s2_per_rad",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        return np.asarray(s["qdd"], float)[:, None]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return 0.0
+
+
+@dataclass
+class BackEMF(Term):
+    """Seed 000, eq. 21: extra current Kb·ω/Rm to make up for back-EMF when teaching fast.
+    ω = N·qd, so the coefficient is Kb·N/Rm in A per rad/s of the link. In diagnosis, with
+    i_cmd present, it models the current lost at speed: regressor (i_cmd − i_pred)-free form
+    qd·|qd| is not used; the loss is linear in qd once the loop saturates."""
+
+    effect: ClassVar[str] = "backemf"
+    group: ClassVar[Group] = Group.ELECTRICAL
+    signature: ClassVar[Signature] = Signature("i_cmd", "odd", "even", 0.2)
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("kb_n_over_r_A_s_per_rad",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        return _qd(s)[:, None]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return float(self.coefs[0] * qd)
+
+
+TERM_TYPES: dict[str, type[Term]] = {
+    t.effect: t
+    for t in (
+        Offset,
+        Gravity,
+        Coulomb,
+        Viscous,
+        ViscousNonlinear,
+        SpeedPolynomial,
+        Stribeck,
+        LoadFriction,
+        CoulombGravityPoly,
+        AgainstGravity,
+        LookupTable,
+        Cogging,
+        Temperature,
+        Inertia,
+        BackEMF,
+    )
+}
+
+
+def term_from_dict(d: Mapping[str, Any]) -> Term:
+    """Rebuild a term from its model-file table; unknown effects raise with the known names."""
+    d = dict(d)
+    effect = d.pop("effect")
+    cls = TERM_TYPES.get(effect)
+    if cls is None:
+        raise ValueError(f"unknown term {effect!r}; known: {', '.join(sorted(TERM_TYPES))}")
+    coefs = d.pop("coefs", {})
+    hyper = d.pop("hyper", {})
+    if "powers" in d:
+        d["powers"] = tuple(d["powers"])
+    if "breakpoints" in d:
+        d["breakpoints"] = tuple(d["breakpoints"])
+    term = cls(**d, hyper=hyper)
+    missing = [n for n in term.coef_names if n not in coefs and coefs]
+    if missing:
+        raise ValueError(f"term {effect}: missing coefficients {missing}")
+    term.coefs = np.array([float(coefs.get(n, 0.0)) for n in term.coef_names])
+    return term
+
+
+def make_term(effect: str, **options: Any) -> Term:
+    """A fresh (zero) term of the vocabulary name ``effect``."""
+    return term_from_dict({"effect": effect, **options})

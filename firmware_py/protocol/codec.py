@@ -1,0 +1,217 @@
+"""A fast frame codec compiled from the DBC.
+
+cantools parses the DBC (the single source of truth) once; this module turns each message into
+a flat list of integer bit fields, so encode and decode cost a few microseconds instead of the
+tens that cantools' general path takes. A property test checks that both agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import NamedTuple
+
+import can
+import cantools
+
+from firmware_py.protocol.crc import setpoint_crc
+
+DEFAULT_DBC = Path(__file__).resolve().parent / "firmware_py.dbc"
+
+
+class FrameKind(StrEnum):
+    """The function of a frame; it is the DBC message name before ``_J<node>``."""
+
+    ESTOP = "EStop"
+    SYNC = "Sync"
+    SETPOINT = "Setpoint"
+    ENCODER = "Encoder"
+    CURRENT = "Current"
+    COMMAND = "DriveCommand"
+    STATUS = "Status"
+
+
+class FrameError(ValueError):
+    """A frame that must be counted and ignored. ``reason`` is a short tag for the counters."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True, slots=True)
+class SignalLayout:
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    unit: str
+    choices: dict[int, str] | None
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+
+@dataclass(frozen=True, slots=True)
+class MessageLayout:
+    name: str
+    frame_id: int
+    dlc: int
+    kind: FrameKind
+    node: int  # 0 for broadcasts
+    signals: tuple[SignalLayout, ...]
+
+
+class Decoded(NamedTuple):
+    kind: FrameKind
+    node: int
+    values: dict[str, float]
+
+
+def _split_name(name: str) -> tuple[FrameKind, int]:
+    if "_J" in name:
+        kind, node = name.rsplit("_J", 1)
+        return FrameKind(kind), int(node)
+    return FrameKind(name), 0
+
+
+class Codec:
+    """Encode and decode the project's frames; every layout comes from the DBC."""
+
+    def __init__(self, dbc_path: str | Path | None = None) -> None:
+        self.dbc_path = Path(dbc_path) if dbc_path else DEFAULT_DBC
+        self.db = cantools.database.load_file(str(self.dbc_path), strict=True)
+        self.by_id: dict[int, MessageLayout] = {}
+        self._by_kind: dict[tuple[FrameKind, int], MessageLayout] = {}
+        # decode plan per ID: (layout, dlc, fields) with fields as plain tuples for speed
+        self._plan: dict[int, tuple[MessageLayout, int, tuple[tuple, ...]]] = {}
+        for msg in self.db.messages:
+            if msg.is_extended_frame or msg.is_fd:
+                raise ValueError(f"{msg.name}: only classic 11-bit frames are supported")
+            kind, node = _split_name(msg.name)
+            sigs = []
+            for s in msg.signals:
+                if s.byte_order != "little_endian":
+                    raise ValueError(f"{msg.name}.{s.name}: only little-endian signals")
+                sigs.append(
+                    SignalLayout(
+                        s.name,
+                        s.start,
+                        s.length,
+                        s.is_signed,
+                        float(s.scale),
+                        float(s.offset),
+                        float(s.minimum if s.minimum is not None else -math.inf),
+                        float(s.maximum if s.maximum is not None else math.inf),
+                        s.unit or "",
+                        {int(k): str(v) for k, v in s.choices.items()} if s.choices else None,
+                    )
+                )
+            layout = MessageLayout(msg.name, msg.frame_id, msg.length, kind, node, tuple(sigs))
+            self.by_id[msg.frame_id] = layout
+            self._by_kind[(kind, node)] = layout
+            fields = tuple(
+                (
+                    s.name,
+                    s.start,
+                    s.mask,
+                    (1 << (s.length - 1)) if s.signed else 0,
+                    s.scale,
+                    s.offset,
+                    s.minimum,
+                    s.maximum,
+                )
+                for s in sigs
+            )
+            self._plan[msg.frame_id] = (layout, msg.length, fields)
+        self.nodes = sorted({n for (_, n) in self._by_kind if n})
+
+    # --- lookup -------------------------------------------------------------------------
+    def layout(self, kind: FrameKind, node: int = 0) -> MessageLayout:
+        try:
+            return self._by_kind[(kind, node)]
+        except KeyError:
+            raise KeyError(f"the DBC has no {kind} frame for node {node}") from None
+
+    def frame_id(self, kind: FrameKind, node: int = 0) -> int:
+        return self.layout(kind, node).frame_id
+
+    # --- encode -------------------------------------------------------------------------
+    def encode(self, kind: FrameKind, node: int = 0, **values: float) -> bytes:
+        """Pack physical values into the payload; out-of-range values raise ValueError."""
+        layout = self.layout(kind, node)
+        raw = 0
+        for s in layout.signals:
+            v = float(values.get(s.name, 0.0))
+            if not math.isfinite(v):
+                raise ValueError(f"{layout.name}.{s.name}: {v} is not finite")
+            if not s.minimum - 1e-9 <= v <= s.maximum + 1e-9:
+                raise ValueError(
+                    f"{layout.name}.{s.name}={v} outside [{s.minimum}, {s.maximum}] {s.unit}"
+                )
+            r = round((v - s.offset) / s.scale)
+            raw |= (r & s.mask) << s.start
+        return raw.to_bytes(layout.dlc, "little")
+
+    def message(
+        self, kind: FrameKind, node: int = 0, timestamp: float = 0.0, **values: float
+    ) -> can.Message:
+        return can.Message(
+            arbitration_id=self.frame_id(kind, node),
+            is_extended_id=False,
+            data=self.encode(kind, node, **values),
+            timestamp=timestamp,
+        )
+
+    def setpoint(self, node: int, current: float, mode: int, counter: int) -> can.Message:
+        """A setpoint frame with its alive counter and CRC filled in."""
+        layout = self._by_kind[(FrameKind.SETPOINT, node)]
+        body = self.encode(FrameKind.SETPOINT, node, current=current, mode=mode, counter=counter & 0xF)
+        crc = setpoint_crc(layout.frame_id, body[:3])
+        return can.Message(
+            arbitration_id=layout.frame_id,
+            is_extended_id=False,
+            data=body[:3] + bytes([crc]),
+        )
+
+    # --- decode -------------------------------------------------------------------------
+    def decode(self, arbitration_id: int, data: bytes | bytearray) -> Decoded:
+        """Decode one frame. Raises FrameError for an unknown ID, a wrong DLC, a value outside
+        the DBC's range or, on setpoints, a bad CRC."""
+        plan = self._plan.get(arbitration_id)
+        if plan is None:
+            raise FrameError("unknown_id", f"0x{arbitration_id:03X}")
+        layout, dlc, fields = plan
+        if len(data) != dlc:
+            raise FrameError("dlc", f"{layout.name} has DLC {len(data)}, expected {dlc}")
+        raw = int.from_bytes(data, "little")
+        values: dict[str, float] = {}
+        for name, start, mask, sign, scale, offset, lo, hi in fields:
+            r = (raw >> start) & mask
+            if sign and r & sign:
+                r -= sign << 1
+            v = r * scale + offset
+            if v < lo - 1e-9 or v > hi + 1e-9:
+                raise FrameError("range", f"{layout.name}.{name}={v} outside [{lo}, {hi}]")
+            values[name] = v
+        if layout.kind is FrameKind.SETPOINT and setpoint_crc(arbitration_id, data[:3]) != data[3]:
+            raise FrameError("crc", f"{layout.name} CRC mismatch")
+        return Decoded(layout.kind, layout.node, values)
+
+
+_default: Codec | None = None
+
+
+def default_codec() -> Codec:
+    """The codec for the project's own DBC, parsed once per process."""
+    global _default
+    if _default is None:
+        _default = Codec()
+    return _default
