@@ -20,7 +20,7 @@ demo: $(STAMP)          ## the hand-guiding demo on the embedded virtual bus
 test: $(STAMP) lint     ## every test: in-process suite, then the SocketCAN suite in the vcan guest
 	$(BIN)/python tools/gen_dbc.py --check
 	$(BIN)/fw-lint dbc/firmware_py.dbc
-	$(BIN)/python -m pytest -q -m "not vcan" -n 2 tests || $(BIN)/python -m pytest -q -m "not vcan" tests --lf
+	$(BIN)/python -m pytest -q -m "not vcan" -n 2 tests
 	bash .ci/vcan-tests
 
 test-fast: $(STAMP)
