@@ -88,7 +88,16 @@ class Message:
 
 def _counter(start: int, length: int = 8) -> Signal:
     return Signal(
-        "counter", start, length, False, 1, 0, 0, 2**length - 1, "", "Alive counter, +1 per frame, wraps."
+        "counter",
+        start,
+        length,
+        False,
+        1,
+        0,
+        0,
+        2**length - 1,
+        "",
+        "Alive counter, +1 per frame, wraps.",
     )
 
 
@@ -105,7 +114,16 @@ def joint_messages(node: int) -> list[Message]:
             "or skipped alive counter. Only valid setpoints feed the drive's watchdog.",
             (
                 Signal(
-                    "current", 0, 16, True, 0.001, 0, -30, 30, "A", "Commanded motor current (q-axis)."
+                    "current",
+                    0,
+                    16,
+                    True,
+                    0.001,
+                    0,
+                    -30,
+                    30,
+                    "A",
+                    "Commanded motor current (q-axis).",
                 ),
                 Signal("mode", 16, 4, False, 1, 0, 0, 1, "", "0 disables the bridge.", MODES),
                 Signal(

@@ -274,9 +274,9 @@ class Stribeck(Term):
     def regressors(self, s: State) -> np.ndarray:
         qd = _qd(s)
         h = self.hyper
-        return (np.exp(-(np.abs(qd / h["vs_rad_s"]) ** h["alpha"])) * smooth_sign(qd, h["smooth_rad_s"]))[
-            :, None
-        ]
+        return (
+            np.exp(-(np.abs(qd / h["vs_rad_s"]) ** h["alpha"])) * smooth_sign(qd, h["smooth_rad_s"])
+        )[:, None]
 
     def value(self, q: float, qd: float, temp: float, ig: float) -> float:
         h = self.hyper
@@ -386,7 +386,11 @@ class LookupTable(Term):
         return tuple(f"at_{i}_A" for i in range(len(self.breakpoints)))
 
     def options(self) -> dict[str, Any]:
-        return {"axis": self.axis, "breakpoints": list(self.breakpoints), "table_group": self.table_group}
+        return {
+            "axis": self.axis,
+            "breakpoints": list(self.breakpoints),
+            "table_group": self.table_group,
+        }
 
     def regressors(self, s: State) -> np.ndarray:
         x = np.clip(np.asarray(s[self.axis], float), self.breakpoints[0], self.breakpoints[-1])
@@ -430,7 +434,9 @@ class Cogging(Term):
         c = self.hyper["cycles_per_rev"]
         total = 0.0
         for k in range(1, self.harmonics + 1):
-            total += self.coefs[2 * k - 2] * math.sin(k * c * q) + self.coefs[2 * k - 1] * math.cos(k * c * q)
+            total += self.coefs[2 * k - 2] * math.sin(k * c * q) + self.coefs[2 * k - 1] * math.cos(
+                k * c * q
+            )
         return float(total)
 
 
@@ -441,7 +447,10 @@ class Temperature(Term):
     effect: ClassVar[str] = "temperature"
     signature: ClassVar[Signature] = Signature("temp", "odd", "even", 0.05)
     needs: ClassVar[tuple[str, ...]] = ("qd", "temp")
-    default_hyper: ClassVar[dict[str, float]] = {"t0_C": 25.0, "smooth_rad_s": DEFAULT_SMOOTH_VELOCITY}
+    default_hyper: ClassVar[dict[str, float]] = {
+        "t0_C": 25.0,
+        "smooth_rad_s": DEFAULT_SMOOTH_VELOCITY,
+    }
 
     @property
     def coef_names(self) -> tuple[str, ...]:
@@ -454,7 +463,9 @@ class Temperature(Term):
 
     def value(self, q: float, qd: float, temp: float, ig: float) -> float:
         dt = temp - self.hyper["t0_C"]
-        return float(dt * (self.coefs[0] * qd + self.coefs[1] * math.tanh(qd / self.hyper["smooth_rad_s"])))
+        return float(
+            dt * (self.coefs[0] * qd + self.coefs[1] * math.tanh(qd / self.hyper["smooth_rad_s"]))
+        )
 
 
 @dataclass

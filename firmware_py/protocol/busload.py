@@ -39,7 +39,9 @@ def _push(bits: list[int], value: int, n: int) -> None:
     bits.extend((value >> (n - 1 - i)) & 1 for i in range(n))
 
 
-def frame_bits_exact(arbitration_id: int, data: bytes, extended: bool = False, rtr: bool = False) -> int:
+def frame_bits_exact(
+    arbitration_id: int, data: bytes, extended: bool = False, rtr: bool = False
+) -> int:
     """Bits on the wire for this exact frame, stuffing counted bit by bit (canbusload -e)."""
     bits: list[int] = [0]  # SOF
     dlc = len(data)

@@ -173,7 +173,9 @@ class Codec:
     def setpoint(self, node: int, current: float, mode: int, counter: int) -> can.Message:
         """A setpoint frame with its alive counter and CRC filled in."""
         layout = self._by_kind[(FrameKind.SETPOINT, node)]
-        body = self.encode(FrameKind.SETPOINT, node, current=current, mode=mode, counter=counter & 0xF)
+        body = self.encode(
+            FrameKind.SETPOINT, node, current=current, mode=mode, counter=counter & 0xF
+        )
         crc = setpoint_crc(layout.frame_id, body[:3])
         return can.Message(
             arbitration_id=layout.frame_id,
