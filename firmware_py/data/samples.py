@@ -1,0 +1,155 @@
+"""Sample tables: one row per joint per sample, as the identification experiments write them and
+the fit and the diagnosis read them.
+
+Columns: t [s], joint, q [rad], qd [rad/s], qdd [rad/s², optional], i [A, measured Hall
+current], i_cmd [A, optional], temp [°C, optional], phase [text, optional]. Extra columns are
+kept but ignored.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ("t", "joint", "q", "qd", "qdd", "i", "i_cmd", "temp", "phase")
+REQUIRED = ("t", "joint", "q", "qd", "i")
+NUMERIC = ("t", "q", "qd", "qdd", "i", "i_cmd", "temp")
+
+
+class DataError(ValueError):
+    """Bad input data; the message names the file, the row and the column."""
+
+
+@dataclass
+class Samples:
+    """Columns as numpy arrays (``phase`` as an array of str), for one or more joints."""
+
+    columns: dict[str, np.ndarray]
+    source: str = ""
+    notes: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def has(self, name: str) -> bool:
+        return name in self.columns
+
+    @property
+    def joints(self) -> list[int]:
+        return sorted({int(j) for j in self.columns["joint"]})
+
+    def select(self, mask: np.ndarray) -> Samples:
+        return Samples({k: v[mask] for k, v in self.columns.items()}, self.source, list(self.notes))
+
+    def joint(self, node: int) -> Samples:
+        return self.select(self.columns["joint"] == node)
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The model's input: q, qd and, where present, qdd, temp, i_cmd."""
+        return {
+            k: self.columns[k] for k in ("q", "qd", "qdd", "temp", "i_cmd") if k in self.columns
+        }
+
+    @classmethod
+    def from_rows(cls, rows: Iterable[Mapping[str, object]], source: str = "") -> Samples:
+        rows = list(rows)
+        names = [c for c in COLUMNS if rows and c in rows[0]]
+        cols: dict[str, np.ndarray] = {}
+        for c in names:
+            if c == "phase":
+                cols[c] = np.array([str(r[c]) for r in rows])
+            elif c == "joint":
+                cols[c] = np.array([int(r[c]) for r in rows])  # type: ignore[call-overload]
+            else:
+                cols[c] = np.array([float(r[c]) for r in rows])  # type: ignore[arg-type]
+        return cls(cols, source)
+
+
+def write_csv(path: str | Path, samples: Samples) -> None:
+    """Write the standard columns that are present, in the standard order."""
+    names = [c for c in COLUMNS if samples.has(c)]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        cols = [samples[c] for c in names]
+        for k in range(len(samples)):
+            w.writerow(
+                [
+                    (f"{col[k]:.9g}" if isinstance(col[k], float | np.floating) else col[k])
+                    for col in cols
+                ]
+            )
+
+
+def read_csv(path: str | Path) -> Samples:
+    """Read a sample CSV, checking every value; a bad one raises DataError naming file, row
+    (1-based, counting the header as row 1) and column."""
+    p = Path(path)
+    try:
+        f = open(p, newline="")
+    except FileNotFoundError:
+        raise DataError(f"{p}: no such file") from None
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{p}: empty file") from None
+        missing = [c for c in REQUIRED if c not in header]
+        if missing:
+            raise DataError(f"{p}: missing column(s) {', '.join(missing)} (header: {header})")
+        idx = {c: header.index(c) for c in COLUMNS if c in header}
+        raw: dict[str, list[object]] = {c: [] for c in idx}
+        for rownum, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) < len(header):
+                raise DataError(f"{p}: row {rownum}: {len(row)} fields, header has {len(header)}")
+            for c, k in idx.items():
+                text = row[k].strip()
+                if c == "phase":
+                    raw[c].append(text)
+                    continue
+                try:
+                    v = int(text) if c == "joint" else float(text)
+                except ValueError:
+                    raise DataError(
+                        f"{p}: row {rownum}, column {c}: {text!r} is not a number"
+                    ) from None
+                if c != "joint" and not np.isfinite(v):
+                    raise DataError(f"{p}: row {rownum}, column {c}: {text!r} is not finite")
+                raw[c].append(v)
+    cols = {
+        c: (
+            np.array(v, dtype=str)
+            if c == "phase"
+            else np.array(v, dtype=int if c == "joint" else float)
+        )
+        for c, v in raw.items()
+    }
+    if len(cols["t"]) == 0:
+        raise DataError(f"{p}: no data rows")
+    s = Samples(cols, str(p))
+    check_time(s)
+    return s
+
+
+def check_time(s: Samples) -> None:
+    """Time must increase strictly within each joint."""
+    for node in s.joints:
+        rows = np.flatnonzero(s["joint"] == node)
+        t = s["t"][rows]
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if len(bad):
+            k = rows[bad[0] + 1]
+            raise DataError(
+                f"{s.source}: row {k + 2}, column t: time {t[bad[0] + 1]} does not increase "
+                f"(previous {t[bad[0]]}) for joint {node}"
+            )
