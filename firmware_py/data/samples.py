@@ -92,11 +92,9 @@ def read_csv(path: str | Path) -> Samples:
     """Read a sample CSV, checking every value; a bad one raises DataError naming file, row
     (1-based, counting the header as row 1) and column."""
     p = Path(path)
-    try:
-        f = open(p, newline="")
-    except FileNotFoundError:
-        raise DataError(f"{p}: no such file") from None
-    with f:
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    with open(p, newline="") as f:
         reader = csv.reader(f)
         try:
             header = [h.strip() for h in next(reader)]

@@ -154,7 +154,7 @@ class Gravity(Term):
     def from_mass(
         cls, mass: float, lever: float, kt: float, ratio: float, zero: float = 0.0, g0: float = 9.81
     ) -> Gravity:
-        """m·g·l·sin(q − zero) / (Kt·N): a point mass at ``lever`` from the axis (seed 001, eq. 19)."""
+        """m·g·l·sin(q − zero) / (Kt·N): a point mass at ``lever`` (seed 001, eq. 19)."""
         a = mass * g0 * lever / (kt * ratio)
         return cls(coefs=np.array([-a * math.sin(zero), a * math.cos(zero)]))
 
