@@ -1,0 +1,165 @@
+"""Model terms, modes, the model file and the least-squares fit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_py.model import (
+    TERM_TYPES,
+    Coulomb,
+    Gravity,
+    JointModel,
+    Mode,
+    ModelFile,
+    ModelFileError,
+    Offset,
+    Stribeck,
+    Viscous,
+    fit,
+    make_term,
+)
+from firmware_py.model.terms import Group
+
+VOCABULARY = [
+    "offset",
+    "gravity",
+    "coulomb",
+    "viscous",
+    "stribeck",
+    "load_friction",
+    "cogging",
+    "temperature",
+    "inertia",
+    "backemf",
+    "viscous_nonlinear",
+]
+
+
+def _state(n: int = 4000, seed: int = 0) -> dict[str, np.ndarray]:
+    t = np.arange(n) / 500.0
+    q = 0.9 * np.sin(0.4 * t) + 0.2 * np.sin(2.1 * t + 1)
+    qd = np.gradient(q, t)
+    rng = np.random.default_rng(seed)
+    return {
+        "q": q,
+        "qd": qd,
+        "qdd": np.gradient(qd, t),
+        "temp": 25 + 10 * t / t[-1] + 0.1 * rng.standard_normal(n),
+        "i_cmd": np.zeros(n),
+    }
+
+
+def test_vocabulary_is_complete() -> None:
+    assert set(VOCABULARY) <= set(TERM_TYPES)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    effect=st.sampled_from(VOCABULARY + ["coulomb_gravity_poly", "against_gravity"]),
+    q=st.floats(-3, 3),
+    qd=st.floats(-2, 2),
+    temp=st.floats(0, 80),
+    coefs_seed=st.integers(0, 1000),
+)
+def test_scalar_value_equals_regressors_times_coefs(
+    effect: str, q: float, qd: float, temp: float, coefs_seed: int
+) -> None:
+    """The loop's scalar path and the fit's vectorised path are the same function."""
+    term = make_term(effect)
+    term.coefs = np.random.default_rng(coefs_seed).normal(size=len(term.coef_names))
+    if term.group is Group.INERTIA:
+        return  # never commanded
+    ig = 1.3 * math.sin(q)
+    s = {k: np.array([v]) for k, v in dict(q=q, qd=qd, temp=temp, qdd=0.0, ig=ig).items()}
+    assert term.value(q, qd, temp, ig) == pytest.approx(float(term.predict(s)[0]), abs=1e-9)
+
+
+def test_modes_combine_terms_as_the_papers_say() -> None:
+    m = JointModel(
+        [
+            Gravity.from_ic(1.5),
+            Coulomb(coefs=np.array([0.4])),
+            Viscous(coefs=np.array([0.2])),
+        ]
+    )
+    q, qd = 0.3, 0.5
+    g = 1.5 * math.cos(q)
+    f = 0.4 * math.tanh(qd / 0.01) + 0.2 * qd
+    assert m.command(q, qd, 25, Mode.OFF) == 0.0
+    assert m.command(q, qd, 25, Mode.GRAVITY) == pytest.approx(g)
+    assert m.command(q, qd, 25, Mode.ZFZG) == pytest.approx(g + f)
+    assert m.command(q, qd, 25, Mode.LFZG, 0.5) == pytest.approx(g + 0.5 * f)
+    with pytest.raises(ValueError):
+        m.command(q, qd, 25, Mode.LFZG, 1.5)
+
+
+def test_gravity_conversions_agree() -> None:
+    a = Gravity.from_ic(2.0, q0=0.3)
+    assert a.ic == pytest.approx(2.0)
+    b = Gravity.from_mass(4.446, 0.41, 0.0706, 160)
+    assert b.value(math.pi / 2, 0, 25, 0) == pytest.approx(4.446 * 9.81 * 0.41 / (0.0706 * 160))
+
+
+def test_fit_recovers_true_coefficients_and_nonlinear_velocity() -> None:
+    s = _state()
+    true = JointModel(
+        [
+            Offset(coefs=np.array([0.03])),
+            Gravity.from_ic(1.4, 0.2),
+            Coulomb(coefs=np.array([0.35])),
+            Viscous(coefs=np.array([0.25])),
+            Stribeck(coefs=np.array([0.2]), hyper={"vs_rad_s": 0.04}),
+        ]
+    )
+    y = true.predict(s) + 0.005 * np.random.default_rng(1).standard_normal(len(s["q"]))
+    m = JointModel.from_effects(["offset", "gravity", "coulomb", "viscous", "stribeck"])
+    r = fit(m, s, y)
+    got = dict(zip(r.names, r.coefs, strict=True))
+    assert got["coulomb.coulomb_A"] == pytest.approx(0.35, rel=0.05)
+    assert got["viscous.p1_A"] == pytest.approx(0.25, rel=0.05)
+    assert got["gravity.cos_A"] == pytest.approx(1.4 * math.cos(0.2), rel=0.01)
+    assert m.term("stribeck").hyper["vs_rad_s"] == pytest.approx(0.04, rel=0.2)
+    assert r.r2 > 0.99 and r.rms < 0.01
+    assert np.all(np.isfinite(r.stderr)) and np.all(r.stderr > 0)
+
+
+def test_fit_warns_when_terms_cannot_be_separated() -> None:
+    s = _state()
+    s["qd"] = np.abs(s["qd"]) + 0.2  # always moving one way: offset and coulomb look alike
+    y = 0.3 + 0.1 * s["qd"]
+    r = fit(JointModel.from_effects(["offset", "coulomb", "viscous"]), s, y, search=False)
+    assert any("offset" in w and "coulomb" in w for w in r.warnings)
+
+
+def test_model_file_round_trip_and_history(tmp_path) -> None:
+    m = JointModel([Gravity.from_ic(1.2), Coulomb(directional=True, coefs=np.array([0.4, 0.5]))])
+    mf = ModelFile({2: m})
+    mf.record(2, "first", ["a.csv"], heldout_rms_A=0.05, fit_percent=90.0)
+    m.terms.append(Viscous(coefs=np.array([0.1])))
+    mf.record(2, "added viscous", ["a.csv"], heldout_rms_A=0.02)
+    path = tmp_path / "m.toml"
+    mf.save(path)
+    back = ModelFile.load(path)
+    assert back.joint().effects == ["gravity", "coulomb", "viscous"]
+    assert [v.version for v in back.versions(2)] == [1, 2]
+    assert back.history[0].model.effects == ["gravity", "coulomb"]
+    assert back.joint(2).command(0.2, 0.1, 25, Mode.ZFZG) == pytest.approx(
+        m.command(0.2, 0.1, 25, Mode.ZFZG)
+    )
+
+
+def test_model_file_errors_name_the_file(tmp_path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("this is = = not toml")
+    with pytest.raises(ModelFileError, match="bad.toml"):
+        ModelFile.load(bad)
+    bad.write_text('format = "something else"')
+    with pytest.raises(ModelFileError, match="not a firmware_py model"):
+        ModelFile.load(bad)
+    with pytest.raises(ModelFileError, match="no such"):
+        ModelFile.load(tmp_path / "missing.toml")
