@@ -1,0 +1,228 @@
+"""The robot configuration: bus, rate, joints and their limits, mode, model file.
+
+A TOML file (shipped examples in firmware_py/configs/). Every field is checked on load and an
+error names the file, the field and what was expected, because a daemon that starts with a
+wrong limit is dangerous. The bus load the configuration implies is checked here too.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py.model import Mode
+from firmware_py.protocol import (
+    Codec,
+    FrameKind,
+    FrameRate,
+    LoadReport,
+    check_load,
+    default_codec,
+    plan_load,
+)
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    q_min: float = -math.pi  # rad
+    q_max: float = math.pi  # rad
+    velocity: float = 2.0  # rad/s, |q̇| above it is a runaway: e-stop
+    current: float = 5.0  # A, commands are clamped to ±current
+    slew_A_per_s: float = 200.0  # A/s, the most the command may change per second
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    node: int
+    limits: JointLimits = field(default_factory=JointLimits)
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    joints: tuple[JointConfig, ...]
+    interface: str = "virtual"
+    channel: str = "firmware_py"
+    bitrate: int | None = None
+    rate_hz: float = 1000.0
+    feedback_hz: float | None = None  # encoder and current frames per joint; None = rate_hz
+    status_hz: float = 10.0
+    stale_cycles: int = 3
+    mode: Mode = Mode.GRAVITY
+    xi: float = 0.5
+    model: Path | None = None
+    ramp_down_s: float = 0.2
+    source: Path | None = None  # the file it was read from
+
+    @property
+    def nodes(self) -> tuple[int, ...]:
+        return tuple(j.node for j in self.joints)
+
+    def limits(self, node: int) -> JointLimits:
+        return next(j.limits for j in self.joints if j.node == node)
+
+    def with_overrides(self, **kw: Any) -> RobotConfig:
+        """A copy with command-line overrides (None values are ignored)."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        if "mode" in kw:
+            kw["mode"] = Mode(kw["mode"])
+        cfg = replace(self, **kw)
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        where = str(self.source or "config")
+        if not self.joints:
+            raise ConfigError(f"{where}: no [[joints]]")
+        nodes = self.nodes
+        if len(set(nodes)) != len(nodes):
+            raise ConfigError(f"{where}: duplicate joint nodes {sorted(nodes)}")
+        for n in nodes:
+            if not 1 <= n <= 16:
+                raise ConfigError(f"{where}: joint node {n} outside 1..16 (the DBC's nodes)")
+        if not 1.0 <= self.rate_hz <= 10_000.0:
+            raise ConfigError(f"{where}: rate_hz = {self.rate_hz} outside 1..10000")
+        if self.stale_cycles < 1:
+            raise ConfigError(f"{where}: stale_cycles must be at least 1")
+        if self.bitrate is not None and self.bitrate <= 0:
+            raise ConfigError(f"{where}: bitrate must be positive")
+        if self.mode is Mode.LFZG and not 0.0 < self.xi < 1.0:
+            raise ConfigError(f"{where}: lfzg needs 0 < xi < 1, got xi = {self.xi}")
+        for j in self.joints:
+            lim = j.limits
+            if not lim.q_min < lim.q_max:
+                raise ConfigError(f"{where}: joint {j.node}: q_min must be below q_max")
+            for name in ("velocity", "current", "slew_A_per_s"):
+                if not getattr(lim, name) > 0:
+                    raise ConfigError(f"{where}: joint {j.node}: limits.{name} must be positive")
+            if lim.current > 30.0:
+                raise ConfigError(f"{where}: joint {j.node}: current limit above the DBC's 30 A")
+
+    # --- bus load -------------------------------------------------------------------------
+    def frame_rates(self, codec: Codec | None = None) -> list[FrameRate]:
+        codec = codec or default_codec()
+        fb = self.feedback_hz or self.rate_hz
+        rates = []
+        for n in self.nodes:
+            for kind, hz in (
+                (FrameKind.SETPOINT, self.rate_hz),
+                (FrameKind.ENCODER, fb),
+                (FrameKind.CURRENT, fb),
+                (FrameKind.STATUS, self.status_hz),
+            ):
+                lay = codec.layout(kind, n)
+                rates.append(FrameRate(lay.name, lay.frame_id, lay.dlc, hz))
+        return rates
+
+    def bus_load(self, codec: Codec | None = None) -> tuple[LoadReport, list[str]]:
+        """The load report and its warnings; raises BusOverloadError over 100%."""
+        report = plan_load(self.frame_rates(codec), self.bitrate)
+        return report, check_load(report)
+
+
+# --- reading --------------------------------------------------------------------------------
+_TOP = {
+    "interface": str,
+    "channel": str,
+    "bitrate": int,
+    "rate_hz": float,
+    "feedback_hz": float,
+    "status_hz": float,
+    "stale_cycles": int,
+    "mode": str,
+    "xi": float,
+    "model": str,
+    "ramp_down_s": float,
+}
+
+
+def _typed(where: str, key: str, value: Any, typ: type) -> Any:
+    if typ is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if typ is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if typ is str and isinstance(value, str):
+        return value
+    raise ConfigError(f"{where}: {key} = {value!r} should be a {typ.__name__}")
+
+
+def config_from_dict(
+    d: dict[str, Any], where: str = "config", base: Path | None = None
+) -> RobotConfig:
+    """Build and validate a RobotConfig; relative model paths are relative to ``base``."""
+    known = set(_TOP) | {"joints", "comment", "limits"}
+    extra = sorted(set(d) - known)
+    if extra:
+        raise ConfigError(f"{where}: unknown keys {extra}; known: {sorted(known)}")
+    kw: dict[str, Any] = {k: _typed(where, k, d[k], t) for k, t in _TOP.items() if k in d}
+    if "mode" in kw:
+        try:
+            kw["mode"] = Mode(kw["mode"])
+        except ValueError:
+            raise ConfigError(
+                f"{where}: mode = {kw['mode']!r}; use one of {[m.value for m in Mode]}"
+            ) from None
+    if "model" in kw:
+        p = Path(kw["model"])
+        kw["model"] = p if p.is_absolute() or base is None else base / p
+    defaults = _limits(where, "limits", d.get("limits", {}), JointLimits())
+    joints = []
+    raw_joints = d.get("joints", [])
+    if not isinstance(raw_joints, list):
+        raise ConfigError(f"{where}: joints must be an array of tables ([[joints]])")
+    for i, j in enumerate(raw_joints):
+        jw = f"{where}: joints[{i}]"
+        if not isinstance(j, dict) or "node" not in j:
+            raise ConfigError(f"{jw}: needs node = <1..16>")
+        extra = sorted(set(j) - {"node", "limits", "name"})
+        if extra:
+            raise ConfigError(f"{jw}: unknown keys {extra}")
+        node = _typed(jw, "node", j["node"], int)
+        lim = _limits(jw, "limits", j.get("limits", {}), defaults)
+        joints.append(JointConfig(node, lim, str(j.get("name", ""))))
+    cfg = RobotConfig(joints=tuple(joints), **kw)
+    cfg.validate()
+    return cfg
+
+
+def _limits(where: str, key: str, d: Any, base: JointLimits) -> JointLimits:
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: {key} must be a table")
+    names = set(JointLimits.__dataclass_fields__)
+    extra = sorted(set(d) - names)
+    if extra:
+        raise ConfigError(f"{where}: {key}: unknown keys {extra}; known: {sorted(names)}")
+    return replace(base, **{k: _typed(where, f"{key}.{k}", v, float) for k, v in d.items()})
+
+
+def load_config(path: str | Path) -> RobotConfig:
+    """Read a config file; a bare name (``teo_shoulder``) is looked up among the shipped ones."""
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and (CONFIG_DIR / f"{p}.toml").exists():
+        p = CONFIG_DIR / f"{p}.toml"
+    try:
+        d = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        shipped = sorted(f.stem for f in CONFIG_DIR.glob("*.toml"))
+        raise ConfigError(f"{p}: no such config file (shipped: {shipped})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    cfg = config_from_dict(d, str(p), p.parent)
+    return replace(cfg, source=p)
+
+
+def make_config(nodes: tuple[int, ...] = (1,), **kw: Any) -> RobotConfig:
+    """A config for tests and the demo: default limits unless given."""
+    limits = kw.pop("limits", JointLimits())
+    cfg = RobotConfig(joints=tuple(JointConfig(n, limits) for n in nodes), **kw)
+    cfg.validate()
+    return cfg

@@ -1,0 +1,187 @@
+"""What the daemon knows about each joint: the latest decoded feedback, stamped with the daemon
+cycle in which it arrived, so freshness is judged on the daemon's own clock.
+
+The table never raises on a bad frame: every frame is either used or counted by reason, because
+a daemon that crashes on garbage on the bus is worse than one that ignores it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import can
+
+from firmware_py.protocol import (
+    Codec,
+    DriveState,
+    EStopAction,
+    EStopReason,
+    FaultCode,
+    FrameError,
+    FrameKind,
+    default_codec,
+)
+
+NEVER = -(10**9)  # the cycle of a frame never received
+
+
+@dataclass(slots=True)
+class JointFeedback:
+    """The latest feedback of one joint. ``*_cycle`` is the daemon cycle it was received in."""
+
+    node: int
+    q: float = math.nan  # rad
+    qd: float = math.nan  # rad/s
+    current: float = math.nan  # A, measured (Hall)
+    temp: float = math.nan  # °C
+    bus_voltage: float = math.nan  # V
+    encoder_cycle: int = NEVER
+    current_cycle: int = NEVER
+    status_cycle: int = NEVER
+    encoder_counter: int = -1
+    current_counter: int = -1
+    drive_state: DriveState | None = None
+    fault: FaultCode = FaultCode.NONE
+    drive_crc_errors: int = 0
+    drive_counter_errors: int = 0
+    drive_frame_errors: int = 0
+    skipped: int = 0  # feedback frames lost in between (counter jumped)
+    repeated: int = 0  # stale frames (counter did not advance), ignored
+
+    @property
+    def seen(self) -> bool:
+        return self.encoder_cycle != NEVER and self.current_cycle != NEVER
+
+    def age(self, cycle: int) -> int:
+        """Cycles since the older of the encoder and current frames arrived."""
+        return cycle - min(self.encoder_cycle, self.current_cycle)
+
+
+@dataclass(frozen=True, slots=True)
+class EStopEvent:
+    """An EStop broadcast heard on the bus (from an operator tool, a drive, another daemon)."""
+
+    cycle: int
+    action: EStopAction
+    reason: EStopReason
+    source: int
+
+
+@dataclass
+class FeedbackTable:
+    """Ingests frames for a set of nodes; counts everything it does not use."""
+
+    nodes: Iterable[int]
+    codec: Codec = field(default_factory=default_codec)
+    joints: dict[int, JointFeedback] = field(init=False)
+    bad_frames: Counter[str] = field(default_factory=Counter)  # reason -> count
+    unknown_ids: Counter[int] = field(default_factory=Counter)  # arbitration id -> count
+    other_nodes: int = 0  # valid frames for nodes we do not control
+    ignored_kinds: int = 0  # valid frames not meant for a controller (setpoints, commands)
+    frames: int = 0
+    estops: list[EStopEvent] = field(default_factory=list)  # unread; the loop drains it
+
+    def __post_init__(self) -> None:
+        self.joints = {n: JointFeedback(n) for n in self.nodes}
+
+    def ingest(self, msg: can.Message, cycle: int) -> None:
+        """Use or count one frame. Never raises."""
+        self.frames += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            self.bad_frames["not_classic_data"] += 1
+            return
+        try:
+            kind, node, v = self.codec.decode(msg.arbitration_id, msg.data)
+        except FrameError as e:
+            self.bad_frames[e.reason] += 1
+            if e.reason == "unknown_id":
+                self.unknown_ids[msg.arbitration_id] += 1
+            return
+        except Exception:  # a codec bug must not stop the loop either
+            self.bad_frames["decode_error"] += 1
+            return
+        if kind is FrameKind.ESTOP:
+            self._estop(v, cycle)
+            return
+        j = self.joints.get(node)
+        if j is None:
+            if kind in (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.STATUS):
+                self.other_nodes += 1
+            else:
+                self.ignored_kinds += 1
+            return
+        if kind is FrameKind.ENCODER:
+            if not self._advance(j, "encoder_counter", int(v["counter"]), 256):
+                return
+            j.q = v["position"]
+            j.qd = v["velocity"]
+            j.encoder_cycle = cycle
+        elif kind is FrameKind.CURRENT:
+            if not self._advance(j, "current_counter", int(v["counter"]), 256):
+                return
+            j.current = v["current"]
+            j.bus_voltage = v["bus_voltage"]
+            j.temp = v["temperature"]
+            j.current_cycle = cycle
+        elif kind is FrameKind.STATUS:
+            self._status(j, v, cycle)
+        else:
+            self.ignored_kinds += 1
+
+    def _advance(self, j: JointFeedback, attr: str, counter: int, modulo: int) -> bool:
+        """Accept a counter that moved on; count a repeat as stale (and drop it), a jump as lost."""
+        last = getattr(j, attr)
+        if last >= 0:
+            step = (counter - last) % modulo
+            if step == 0:
+                j.repeated += 1
+                self.bad_frames["stale_counter"] += 1
+                return False
+            if step > modulo // 2:  # went backwards: an old frame, replayed or reordered
+                j.repeated += 1
+                self.bad_frames["stale_counter"] += 1
+                return False
+            j.skipped += step - 1
+        setattr(j, attr, counter)
+        return True
+
+    def _status(self, j: JointFeedback, v: dict[str, float], cycle: int) -> None:
+        try:
+            j.drive_state = DriveState(int(v["state"]))
+            j.fault = FaultCode(int(v["fault_code"]))
+        except ValueError:
+            self.bad_frames["enum"] += 1
+            return
+        j.drive_crc_errors = int(v["crc_errors"])
+        j.drive_counter_errors = int(v["counter_errors"])
+        j.drive_frame_errors = int(v["frame_errors"])
+        j.status_cycle = cycle
+
+    def _estop(self, v: dict[str, float], cycle: int) -> None:
+        try:
+            ev = EStopEvent(
+                cycle,
+                EStopAction(int(v["action"])),
+                EStopReason(int(v["reason"])),
+                int(v["source"]),
+            )
+        except ValueError:
+            self.bad_frames["enum"] += 1
+            return
+        self.estops.append(ev)
+
+    def take_estops(self) -> list[EStopEvent]:
+        out, self.estops = self.estops, []
+        return out
+
+    def counters(self) -> dict[str, int]:
+        """Flat counters for the exit report."""
+        d: dict[str, int] = {"frames": self.frames, "other_nodes": self.other_nodes}
+        d.update({f"bad_{k}": n for k, n in sorted(self.bad_frames.items())})
+        for n, j in sorted(self.joints.items()):
+            d[f"j{n}_skipped"] = j.skipped
+            d[f"j{n}_repeated"] = j.repeated
+        return d

@@ -1,0 +1,259 @@
+"""One daemon cycle, and nothing about time: the runner (real time) or the lock-step simulator
+calls ``cycle(now)`` at the rate, so the same code runs in both and lock-step tests are exact.
+
+A cycle is: drain the feedback, check freshness and limits, compute, limit, send one setpoint
+per joint. Until every joint has shown fresh feedback, and while the e-stop latch is closed,
+setpoints say ``disable`` with 0 A.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from collections.abc import Callable, Mapping
+from typing import Protocol
+
+import can
+
+from firmware_py.control.config import RobotConfig
+from firmware_py.control.feedback import FeedbackTable
+from firmware_py.control.safety import Safety, Trip
+from firmware_py.control.source import CommandSource
+from firmware_py.control.stats import Histogram
+from firmware_py.model import Mode
+from firmware_py.protocol import (
+    Codec,
+    EStopAction,
+    EStopReason,
+    FrameKind,
+    SetpointMode,
+    default_codec,
+)
+from firmware_py.protocol.enums import ESTOP_SOURCE_CONTROLLER
+
+ESTOP_REPEAT_S = 0.1  # while latched, the e-stop is re-broadcast this often (drives that reboot)
+DISABLE_CYCLES = 3  # disable setpoints sent at the end of a ramp-down
+
+
+class Recorder(Protocol):
+    def add(self, msg: can.Message, *, rx: bool) -> None: ...
+
+
+class Phase(enum.StrEnum):
+    WAITING = "waiting"  # not every joint has fresh feedback yet: drives stay disabled
+    RUNNING = "running"
+    ESTOP = "estop"  # latched until an operator clear
+    RAMPING = "ramping"  # SIGTERM: the current ramps to 0
+    DONE = "done"  # ramped down and disabled
+
+
+class ControlLoop:
+    """The daemon's cycle. ``now`` is seconds since the loop started (the caller's clock)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        config: RobotConfig,
+        source: CommandSource,
+        codec: Codec | None = None,
+        recorder: Recorder | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.config = config
+        self.source = source
+        self.codec = codec or default_codec()
+        self.recorder = recorder
+        self.nodes = config.nodes
+        self.table = FeedbackTable(self.nodes, self.codec)
+        self.safety = Safety(config)
+        self.cycle_index = 0
+        self.phase = Phase.WAITING
+        self.counters: dict[int, int] = dict.fromkeys(self.nodes, 0)
+        self.last_cmd: dict[int, float] = dict.fromkeys(self.nodes, 0.0)
+        self.last_mode = SetpointMode.DISABLE
+        self.work = Histogram("work")
+        self.lateness = Histogram("lateness")
+        self.overruns = 0
+        self.send_errors = 0
+        self.estops_sent = 0
+        self.messages: list[str] = []  # operator-facing events, in order
+        self._estop_counter = 0
+        self._estop_repeat = max(1, round(ESTOP_REPEAT_S * config.rate_hz))
+        self._ramp_start: int | None = None
+        self._ramp_cycles = max(1, round(config.ramp_down_s * config.rate_hz))
+        self._disable_left = DISABLE_CYCLES
+        self._log = log
+
+    # --- the cycle ------------------------------------------------------------------------
+    def cycle(self, now: float) -> None:
+        t0 = time.perf_counter_ns()
+        self.cycle_index += 1
+        n = self.cycle_index
+        self._drain(n)
+        self._handle_estops(n)
+        trip = self.safety.check(self.table.joints, n)
+        if trip is not None:
+            self._on_trip(trip)
+        elif (latched := self.safety.latched) is not None and (
+            (n - latched.cycle) % self._estop_repeat == 0
+            and latched.source == ESTOP_SOURCE_CONTROLLER
+        ):
+            self._broadcast(EStopAction.ASSERT, latched.reason)
+        self._update_phase()
+        if self.phase in (Phase.RUNNING, Phase.RAMPING):
+            self._send_commands(now)
+        else:
+            self._send_disabled()
+        self.work.add_ns(time.perf_counter_ns() - t0)
+
+    def _drain(self, n: int) -> None:
+        recv = self.bus.recv
+        ingest = self.table.ingest
+        rec = self.recorder
+        while True:
+            msg = recv(0.0)
+            if msg is None:
+                return
+            if rec is not None:
+                rec.add(msg, rx=True)
+            ingest(msg, n)
+
+    def _handle_estops(self, n: int) -> None:
+        for ev in self.table.take_estops():
+            if ev.action is EStopAction.ASSERT:
+                if self.safety.trip(n, ev.reason, f"e-stop from source {ev.source}", ev.source):
+                    self._say(f"cycle {n}: e-stop heard from source {ev.source} ({ev.reason.name})")
+            elif ev.action is EStopAction.CLEAR and self.safety.estopped:
+                self.safety.clear(n)
+                self._say(f"cycle {n}: e-stop cleared by source {ev.source}")
+
+    def _on_trip(self, trip: Trip) -> None:
+        self._say(f"cycle {trip.cycle}: E-STOP {trip.reason.name}: {trip.detail}")
+        if trip.source == ESTOP_SOURCE_CONTROLLER:
+            self._broadcast(EStopAction.ASSERT, trip.reason)
+
+    def _update_phase(self) -> None:
+        if self.phase is Phase.DONE:
+            return
+        if self._ramp_start is not None:
+            self.phase = Phase.RAMPING if self.safety.ready() else Phase.DONE
+            if self.cycle_index - self._ramp_start >= self._ramp_cycles:
+                self.phase = Phase.DONE
+            return
+        if self.safety.estopped:
+            self.phase = Phase.ESTOP
+        elif self.safety.ready():
+            if self.phase is not Phase.RUNNING:
+                self._say(f"cycle {self.cycle_index}: all joints fresh, running")
+            self.phase = Phase.RUNNING
+        else:
+            self.phase = Phase.WAITING
+
+    def _send_commands(self, now: float) -> None:
+        try:
+            cmds: Mapping[int, float] = self.source.commands(now, self.table.joints)
+        except Exception as e:  # a broken source must not leave the drives running
+            self.safety.trip(self.cycle_index, EStopReason.UNSPECIFIED, f"command source: {e!r}")
+            self._on_trip(self.safety.latched)  # type: ignore[arg-type]
+            self._send_disabled()
+            return
+        scale = 1.0
+        if self._ramp_start is not None:
+            scale = max(0.0, 1.0 - (self.cycle_index - self._ramp_start) / self._ramp_cycles)
+        limit = self.safety.limit
+        for node in self.nodes:
+            i = limit(node, scale * cmds.get(node, 0.0))
+            self._send_setpoint(node, i, SetpointMode.CURRENT)
+
+    def _send_disabled(self) -> None:
+        if self.phase is Phase.DONE:
+            if self._disable_left <= 0:
+                return
+            self._disable_left -= 1
+        for node in self.nodes:
+            self.safety.zero(node)
+            self._send_setpoint(node, 0.0, SetpointMode.DISABLE)
+
+    def _send_setpoint(self, node: int, current: float, mode: SetpointMode) -> None:
+        c = self.counters[node] = (self.counters[node] + 1) & 0xF
+        msg = self.codec.setpoint(node, current, mode, c)
+        self.last_cmd[node] = current
+        self.last_mode = mode
+        self._send(msg)
+
+    def _broadcast(self, action: EStopAction, reason: EStopReason) -> None:
+        self._estop_counter = (self._estop_counter + 1) & 0xFF
+        msg = self.codec.message(
+            FrameKind.ESTOP,
+            action=action,
+            reason=reason,
+            source=ESTOP_SOURCE_CONTROLLER,
+            counter=self._estop_counter,
+        )
+        self.estops_sent += 1
+        self._send(msg)
+
+    def _send(self, msg: can.Message) -> None:
+        msg.timestamp = time.time()
+        try:
+            self.bus.send(msg, timeout=0.0)
+        except can.CanError:
+            self.send_errors += 1
+            return
+        if self.recorder is not None:
+            self.recorder.add(msg, rx=False)
+
+    # --- operator actions -----------------------------------------------------------------
+    def set_mode(self, mode: Mode | str, xi: float | None = None) -> None:
+        """Switch the controller's mode while running (if the source has modes)."""
+        setter = getattr(self.source, "set_mode", None)
+        if setter is None:
+            raise ValueError(f"the command source {type(self.source).__name__} has no modes")
+        setter(mode, xi)
+        self._say(
+            f"cycle {self.cycle_index}: mode {Mode(mode).value}" + (f" xi={xi}" if xi else "")
+        )
+
+    def estop(self, reason: EStopReason = EStopReason.OPERATOR, detail: str = "operator") -> None:
+        """Trip from inside the process (e.g. the mode socket); broadcasts at once."""
+        if self.safety.trip(self.cycle_index, reason, detail):
+            self._on_trip(self.safety.latched)  # type: ignore[arg-type]
+
+    def ramp_down(self) -> None:
+        """Begin the shutdown: ramp every current to 0 over ``ramp_down_s``, then disable."""
+        if self._ramp_start is None:
+            self._ramp_start = self.cycle_index
+            self._say(f"cycle {self.cycle_index}: ramping down over {self.config.ramp_down_s} s")
+
+    @property
+    def finished(self) -> bool:
+        """Ramped down and the disable setpoints are out."""
+        return self.phase is Phase.DONE and self._disable_left <= 0
+
+    # --- reporting ------------------------------------------------------------------------
+    def _say(self, text: str) -> None:
+        self.messages.append(text)
+        if self._log is not None:
+            self._log(text)
+
+    def report(self) -> str:
+        """The exit / SIGUSR1 report: timing, counters, safety."""
+        lines = [
+            f"cycles {self.cycle_index}, phase {self.phase.value}, overruns {self.overruns}, "
+            f"send errors {self.send_errors}, e-stops sent {self.estops_sent}",
+            self.work.line(),
+            self.lateness.line(),
+        ]
+        c = self.table.counters()
+        lines.append("frames: " + ", ".join(f"{k}={v}" for k, v in c.items()))
+        if self.table.unknown_ids:
+            top = ", ".join(f"0x{i:03X}×{k}" for i, k in self.table.unknown_ids.most_common(5))
+            lines.append(f"unknown ids: {top}")
+        s = self.safety
+        for name, ctr in (("clamped", s.clamped), ("slewed", s.slewed), ("nonfinite", s.nonfinite)):
+            if ctr:
+                lines.append(f"{name}: " + ", ".join(f"j{k}={v}" for k, v in sorted(ctr.items())))
+        if s.latched is not None:
+            lines.append(f"LATCHED since cycle {s.latched.cycle}: {s.latched.detail}")
+        return "\n".join(lines)

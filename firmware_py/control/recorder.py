@@ -1,0 +1,64 @@
+"""``--record FILE``: every frame sent and received, through python-can's writers.
+
+The loop only puts frames on an unbounded queue; a writer thread drains it to ``can.Logger``
+(which picks candump ``.log``, ``.asc``, ``.blf``, ... by the suffix). So a slow disk delays
+the file, never the loop, and no frame is dropped: ``close`` waits for the queue to empty.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from pathlib import Path
+
+import can
+
+_STOP = None
+
+
+class FrameRecorder:
+    """Thread-backed frame writer. ``add`` is cheap and never blocks."""
+
+    def __init__(self, path: str | Path, channel: str = "can0") -> None:
+        self.path = Path(path)
+        self.channel = channel
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = can.Logger(str(self.path))  # raises ValueError on an unknown suffix
+        self._q: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self.written = 0
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._drain, name="frame-recorder", daemon=True)
+        self._thread.start()
+
+    def add(self, msg: can.Message, *, rx: bool) -> None:
+        if msg.channel is None:
+            msg.channel = self.channel
+        msg.is_rx = rx
+        self._q.put(msg)
+
+    def _drain(self) -> None:
+        while True:
+            msg = self._q.get()
+            if msg is _STOP:
+                break
+            try:
+                self._writer.on_message_received(msg)
+                self.written += 1
+            except BaseException as e:  # keep draining; report at close
+                self.error = e
+
+    def close(self) -> None:
+        """Flush every queued frame and close the file."""
+        if not self._thread.is_alive():
+            return
+        self._q.put(_STOP)
+        self._thread.join()
+        self._writer.stop()
+        if self.error is not None:
+            raise RuntimeError(f"{self.path}: recording failed: {self.error}") from self.error
+
+    def __enter__(self) -> FrameRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,136 @@
+"""The daemon's guards: stale feedback, velocity and position limits, drive faults, the e-stop
+latch, and the per-joint current and slew limits every setpoint passes through.
+
+All checks count in daemon cycles (the loop's own clock), so a slow machine changes how late in
+wall time a trip happens but never how many cycles it takes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from firmware_py.control.config import JointLimits, RobotConfig
+from firmware_py.control.feedback import JointFeedback
+from firmware_py.protocol import DriveState, EStopReason
+
+
+@dataclass(frozen=True)
+class Trip:
+    """Why and when the latch closed. ``source`` is 0 for this daemon, else the EStop sender."""
+
+    cycle: int
+    reason: EStopReason
+    detail: str
+    source: int = 0
+
+
+@dataclass
+class Safety:
+    config: RobotConfig
+    latched: Trip | None = None
+    trips: list[Trip] = field(default_factory=list)
+    armed: set[int] = field(default_factory=set)  # joints with fresh feedback since (re)start
+    clamped: Counter[int] = field(default_factory=Counter)  # node -> cycles the limit capped
+    slewed: Counter[int] = field(default_factory=Counter)
+    nonfinite: Counter[int] = field(default_factory=Counter)
+    clear_cycle: int = -1
+
+    def __post_init__(self) -> None:
+        self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
+        self.stale_cycles = self.config.stale_cycles
+        self._dt = 1.0 / self.config.rate_hz
+        self.prev: dict[int, float] = dict.fromkeys(self.limits, 0.0)
+
+    # --- the latch ------------------------------------------------------------------------
+    def trip(self, cycle: int, reason: EStopReason, detail: str, source: int = 0) -> bool:
+        """Close the latch; True when it was open (a new trip the loop must broadcast)."""
+        t = Trip(cycle, reason, detail, source)
+        self.trips.append(t)
+        if self.latched is not None:
+            return False
+        self.latched = t
+        return True
+
+    def clear(self, cycle: int) -> None:
+        """The operator's clear: open the latch; joints must show fresh feedback again."""
+        self.latched = None
+        self.armed.clear()
+        self.clear_cycle = cycle
+        for n in self.prev:
+            self.prev[n] = 0.0
+
+    @property
+    def estopped(self) -> bool:
+        return self.latched is not None
+
+    # --- feedback checks ------------------------------------------------------------------
+    def check(self, fb: Mapping[int, JointFeedback], cycle: int) -> Trip | None:
+        """Run every feedback check for this cycle; returns the trip if one happened now."""
+        before = self.latched
+        for node, lim in self.limits.items():
+            j = fb[node]
+            fresh = j.seen and j.age(cycle) <= self.stale_cycles
+            if node not in self.armed:
+                if fresh:
+                    self.armed.add(node)
+                continue
+            if not fresh:
+                self.trip(
+                    cycle,
+                    EStopReason.FEEDBACK_LOSS,
+                    f"joint {node}: no encoder and current feedback for {j.age(cycle)} cycles "
+                    f"(limit {self.stale_cycles})",
+                )
+                continue
+            if abs(j.qd) > lim.velocity:
+                self.trip(
+                    cycle,
+                    EStopReason.VELOCITY_LIMIT,
+                    f"joint {node}: |q̇| = {abs(j.qd):.3f} rad/s over the limit {lim.velocity}",
+                )
+            if not lim.q_min <= j.q <= lim.q_max:
+                self.trip(
+                    cycle,
+                    EStopReason.UNSPECIFIED,
+                    f"joint {node}: q = {j.q:.3f} rad outside [{lim.q_min}, {lim.q_max}]",
+                )
+            if j.drive_state is DriveState.FAULT and j.status_cycle > self.clear_cycle:
+                self.trip(
+                    cycle, EStopReason.DRIVE_FAULT, f"joint {node}: drive fault {j.fault.name}"
+                )
+        return self.latched if self.latched is not before else None
+
+    def ready(self) -> bool:
+        """Every joint has fresh feedback and the latch is open: setpoints may enable drives."""
+        return self.latched is None and len(self.armed) == len(self.limits)
+
+    # --- output limits --------------------------------------------------------------------
+    def limit(self, node: int, current: float) -> float:
+        """The command after the non-finite guard, the current clamp and the slew limit."""
+        lim = self.limits[node]
+        if not math.isfinite(current):
+            self.nonfinite[node] += 1
+            current = 0.0
+        if current > lim.current:
+            current = lim.current
+            self.clamped[node] += 1
+        elif current < -lim.current:
+            current = -lim.current
+            self.clamped[node] += 1
+        prev = self.prev[node]
+        step = lim.slew_A_per_s * self._dt
+        if current > prev + step:
+            current = prev + step
+            self.slewed[node] += 1
+        elif current < prev - step:
+            current = prev - step
+            self.slewed[node] += 1
+        self.prev[node] = current
+        return current
+
+    def zero(self, node: int) -> None:
+        """The drive is disabled: the next enable starts slewing from 0 A."""
+        self.prev[node] = 0.0

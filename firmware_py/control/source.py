@@ -1,0 +1,85 @@
+"""Where the loop's currents come from. The loop owns timing and safety; a command source only
+maps feedback to a current per joint, so the compensation controller and the identification
+experiments (PI loops, constant-torque steps) plug into the same daemon."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
+
+from firmware_py.control.feedback import JointFeedback
+from firmware_py.model import JointModel, Mode, friction_scale
+
+
+@runtime_checkable
+class CommandSource(Protocol):
+    """``commands`` returns the motor current [A] per node for time ``t`` [s] (the loop's
+    clock: simulated time in lock-step, monotonic time in real time). Nodes left out get 0.
+    ``finished`` tells the runner an experiment is over."""
+
+    def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]: ...
+
+    def finished(self, t: float) -> bool: ...
+
+
+class CompensationController:
+    """I_cmd = I_g(q) + ξ·I_f(q, q̇, T) + I_bemf(q̇) per joint (seed 000 eq. 21, seed 001 eq. 16).
+
+    The terms smooth sign(q̇) with tanh already. ``deadband_rad_s`` additionally treats speeds
+    below it as rest (encoder quantisation noise then cannot flip the Coulomb current), and
+    ``velocity_tau_s`` low-passes q̇ for the friction terms; both default to off because at
+    constant speed they only add lag.
+    """
+
+    def __init__(
+        self,
+        models: Mapping[int, JointModel],
+        mode: Mode | str = Mode.GRAVITY,
+        xi: float = 0.5,
+        *,
+        deadband_rad_s: float = 0.0,
+        velocity_tau_s: float = 0.0,
+        rate_hz: float = 1000.0,
+    ) -> None:
+        self.models = dict(models)
+        self.deadband = float(deadband_rad_s)
+        self._alpha = (
+            1.0 if velocity_tau_s <= 0 else 1.0 - math.exp(-1.0 / (rate_hz * velocity_tau_s))
+        )
+        self._qd: dict[int, float] = {}
+        self.mode = Mode.OFF
+        self.xi = 1.0
+        self.set_mode(mode, xi)
+
+    def set_mode(self, mode: Mode | str, xi: float | None = None) -> None:
+        """Switch mode at run time; raises ValueError for an lfzg ξ outside (0, 1)."""
+        mode = Mode(mode)
+        xi = self.xi if xi is None else float(xi)
+        friction_scale(mode, xi)  # validates ξ for lfzg
+        self.mode, self.xi = mode, xi
+
+    def _speed(self, node: int, qd: float) -> float:
+        if self._alpha < 1.0:
+            prev = self._qd.get(node, qd)
+            qd = prev + self._alpha * (qd - prev)
+            self._qd[node] = qd
+        if self.deadband > 0.0:
+            mag = abs(qd) - self.deadband
+            return math.copysign(mag, qd) if mag > 0.0 else 0.0
+        return qd
+
+    def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]:
+        out: dict[int, float] = {}
+        mode, xi = self.mode, self.xi
+        for node, model in self.models.items():
+            j = fb.get(node)
+            if j is None or not j.seen:
+                out[node] = 0.0
+                continue
+            temp = j.temp if math.isfinite(j.temp) else 25.0
+            out[node] = model.command(j.q, self._speed(node, j.qd), temp, mode, xi)
+        return out
+
+    def finished(self, t: float) -> bool:
+        return False
