@@ -1,0 +1,183 @@
+"""What every fw-* tool shares: can-utils style argument errors, opening a bus or a log file,
+and one loop that yields frames with exact timestamps until a stop condition."""
+
+from __future__ import annotations
+
+import argparse
+import select
+import signal
+import socket
+import struct
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NoReturn
+
+import can
+
+from firmware_py.protocol.candump import timestamp_ns
+
+INTERFACES = ("virtual", "socketcan", "udp_multicast")
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
+_TIMESPEC = struct.Struct("@ll")
+
+
+class ToolParser(argparse.ArgumentParser):
+    """argparse with can-utils manners: a bad argument is one line on stderr and status 2."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def add_source_arguments(p: argparse.ArgumentParser, channel_help: str) -> None:
+    """The live-or-file options every tool accepts."""
+    p.add_argument("channel", nargs="?", help=channel_help)
+    p.add_argument(
+        "-i",
+        "--interface",
+        default="socketcan",
+        choices=INTERFACES,
+        help="python-can interface for live input (default socketcan)",
+    )
+    p.add_argument("--file", type=Path, help="read a capture (.log .asc .blf) instead of a bus")
+    p.add_argument("--dbc", type=Path, help="DBC file (default: the project's)")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A received frame with its timestamp in integer nanoseconds and its channel name."""
+
+    msg: can.Message
+    ts_ns: int
+    channel: str
+
+
+def channel_name(channel: object, default: str) -> str:
+    """A printable channel: python-can's file readers give ints for .asc/.blf channels."""
+    if channel is None or channel == "":
+        return default
+    if isinstance(channel, int):
+        return f"can{channel}"
+    return str(channel)
+
+
+def open_bus(interface: str, channel: str) -> can.BusABC:
+    """A receive-only python-can bus; raises OSError/CanError with a readable message."""
+    if interface == "virtual":
+        return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    return can.Bus(interface=interface, channel=channel)
+
+
+class _StopFlag:
+    """Set by SIGINT/SIGTERM (in the main thread) or by a caller, to end a loop cleanly."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+
+    def install(self) -> None:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.event.set())
+
+
+def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] | None:
+    """Receive from a SocketcanBus keeping the kernel's nanoseconds exact: python-can's float
+    timestamp loses them, and candump's microseconds would then differ once in ~15 frames."""
+    from can.interfaces.socketcan.constants import CANFD_MTU, SO_TIMESTAMPNS
+    from can.interfaces.socketcan.socketcan import dissect_can_frame
+
+    sock: socket.socket = bus.socket  # type: ignore[attr-defined]
+    ready, _, _ = select.select([sock], [], [], max(timeout, 0.0))
+    if not ready:
+        return None
+    cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, socket.CMSG_SPACE(_TIMESPEC.size))
+    ts_ns = time.time_ns()
+    for level, kind, data in anc:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            ts_ns = sec * 1_000_000_000 + nsec
+    can_id, dlc, fd_flags, data = dissect_can_frame(cf)
+    extended = bool(can_id & 0x80000000)
+    msg = can.Message(
+        timestamp=ts_ns / 1e9,
+        arbitration_id=can_id & (0x1FFFFFFF if extended else 0x7FF),
+        is_extended_id=extended,
+        is_remote_frame=bool(can_id & 0x40000000),
+        is_error_frame=bool(can_id & 0x20000000),
+        is_fd=len(cf) == CANFD_MTU,
+        bitrate_switch=bool(fd_flags & 1),
+        error_state_indicator=bool(fd_flags & 2),
+        dlc=dlc,
+        data=data,
+        channel=addr[0] if isinstance(addr, tuple) else addr,
+        is_rx=not msg_flags & socket.MSG_DONTROUTE,
+    )
+    return msg, ts_ns
+
+
+def live_frames(
+    bus: can.BusABC,
+    channel: str,
+    idle_timeout_ms: int | None = None,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    poll_s: float = 0.05,
+) -> Iterator[Frame | None]:
+    """Frames from a live bus. Yields None every ``poll_s`` without traffic so a caller can
+    redraw. Ends after ``idle_timeout_ms`` without a frame (candump -T), after ``duration_s``,
+    or when ``stop`` is set."""
+    exact = type(bus).__name__ == "SocketcanBus"
+    start = time.monotonic()
+    last_rx = start
+    while stop is None or not stop.is_set():
+        now = time.monotonic()
+        wait = poll_s
+        if duration_s is not None:
+            if now - start >= duration_s:
+                return
+            wait = min(wait, duration_s - (now - start))
+        if idle_timeout_ms is not None:
+            if (now - last_rx) * 1000 >= idle_timeout_ms:
+                return
+            wait = min(wait, idle_timeout_ms / 1000 - (now - last_rx))
+        if exact:
+            got = _socketcan_recv(bus, wait)
+            if got is None:
+                yield None
+                continue
+            msg, ts_ns = got
+        else:
+            msg = bus.recv(timeout=max(wait, 0.0))
+            if msg is None:
+                yield None
+                continue
+            ts_ns = timestamp_ns(msg) if msg.timestamp else time.time_ns()
+        last_rx = time.monotonic()
+        yield Frame(msg, ts_ns, channel)
+
+
+def file_frames(path: Path, default_channel: str = "can0") -> Iterator[Frame]:
+    """Frames of a capture through python-can's LogReader (format from the suffix)."""
+    with can.LogReader(str(path)) as reader:
+        for msg in reader:
+            yield Frame(msg, timestamp_ns(msg), channel_name(msg.channel, default_channel))
+
+
+def check_file(p: ToolParser, path: Path) -> None:
+    if not path.exists():
+        p.error(f"{path}: no such file")
+    if path.suffix.lower() not in LOG_SUFFIXES:
+        p.error(f"{path}: unknown capture format {path.suffix!r} (use .log, .asc or .blf)")
+
+
+def fail(prog: str, message: str, status: int = 1) -> int:
+    """One line on stderr, like can-utils' perror(), and the status to return."""
+    print(f"{prog}: {message}", file=sys.stderr)
+    return status
