@@ -63,8 +63,12 @@ class JointModel:
         return out
 
     def with_ig(self, s: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The state with ``ig`` (this model's gravity current) filled in."""
+        """The state with ``ig`` (this model's gravity current) filled in. A model with no
+        gravity term of its own keeps an ``ig`` the data brings (seed 000's eq. 19 is fitted
+        against the measured gravity current)."""
         d = dict(s)
+        if "ig" in d and not any(t.group is Group.GRAVITY for t in self.terms):
+            return d
         d["ig"] = self.gravity_current(d["q"])
         return d
 
