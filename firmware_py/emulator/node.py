@@ -1,0 +1,435 @@
+"""The emulator on a bus: N joints answering as DC-servo drives, in lock-step or in real time.
+
+``EmulatorNode.step(dt)`` is lock-step simulated time: it drains the bus (``recv(timeout=0)``),
+applies the frames at the present sub-step, runs the physics sub-steps up to ``time + dt`` and
+sends the feedback, status and event frames that fell due, each sampled at its own sub-step.
+Reaction times are therefore exact in the emulator's own step clock (``substeps``).
+``run_realtime`` does the same paced by the wall clock, handling each frame when it arrives.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import can
+
+from firmware_py.emulator.drive import DriveFirmware
+from firmware_py.emulator.hand import HandScript
+from firmware_py.emulator.physics import JointPhysics
+from firmware_py.emulator.scenario import Scenario
+from firmware_py.protocol import (
+    Codec,
+    DriveState,
+    FrameError,
+    FrameKind,
+    default_codec,
+)
+
+_U16 = 65535
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    if x != x:  # NaN never goes on the wire
+        return 0.0
+    return lo if x < lo else hi if x > hi else x
+
+
+class EmulatedJoint:
+    """One drive and its joint: physics, firmware, feedback schedule and an event log."""
+
+    def __init__(self, node: int, scenario: Scenario, codec: Codec, seed: int) -> None:
+        self.node = node
+        self.scenario = scenario
+        self.codec = codec
+        f = scenario.drive.substep_hz
+        self.substep_hz = f
+        self.physics = JointPhysics(scenario.joint, scenario.effects, f, seed=seed)
+        self.events: list[tuple[int, float, str]] = []
+        self._now = 0
+        self.drive = DriveFirmware(
+            scenario.drive, scenario.joint.current_limit_A, f, on_event=self._event
+        )
+        self.encoder_counter = 0
+        self.current_counter = 0
+        self.status_hz = scenario.drive.status_hz
+        self._fb_cfg: tuple[float, bool] = (-1.0, False)
+        self.next_feedback: int | None = None
+        self.next_status: int | None = 0
+        self._sched_feedback(0)
+        self.hand_script: HandScript | None = None
+        self.outbox: list[tuple[int, int, can.Message]] = []  # (substep, id, frame)
+
+    # --- public state --------------------------------------------------------------------
+    @property
+    def q(self) -> float:
+        return self.physics.q
+
+    @property
+    def qd(self) -> float:
+        return self.physics.qd
+
+    @property
+    def current(self) -> float:
+        """True winding current [A]."""
+        return self.physics.i
+
+    @property
+    def current_measured(self) -> float:
+        """Last Hall sample [A] (offset, gain error, noise and 1 mA steps included)."""
+        return self.physics.i_meas
+
+    @property
+    def temperature(self) -> float:
+        return self.physics.temperature
+
+    @property
+    def hand_torque(self) -> float:
+        return self.physics.hand_torque
+
+    @property
+    def hand_peak(self) -> float:
+        return self.physics.hand_peak
+
+    @property
+    def velocity_estimate(self) -> float:
+        return self.physics.vel_est
+
+    @property
+    def brake_engaged(self) -> bool:
+        return self.drive.brake
+
+    def event_substeps(self, name: str) -> list[int]:
+        return [s for s, _, n in self.events if n == name]
+
+    # --- internals ---------------------------------------------------------------------
+    def _event(self, name: str) -> None:
+        self.events.append((self._now, self._now / self.substep_hz, name))
+
+    def _sched_feedback(self, now: int) -> None:
+        hz = self.drive.feedback_hz
+        self._fb_cfg = (hz, self.drive.sync_mode)
+        if hz <= 0 or self.drive.sync_mode:
+            self.next_feedback = None
+            return
+        period = max(1, round(self.substep_hz / hz))
+        self.next_feedback = (now // period + 1) * period
+
+    def set_hand(self, script: HandScript | None, t0: float) -> None:
+        self.hand_script = script
+        self.physics.set_hand(script.torque if script else None, t0)
+
+    def _queue(self, now: int, kind: FrameKind, **values: float) -> None:
+        msg = self.codec.message(kind, self.node, timestamp=now / self.substep_hz, **values)
+        self.outbox.append((now, msg.arbitration_id, msg))
+
+    def queue_feedback(self, now: int) -> None:
+        ph = self.physics
+        self.encoder_counter = (self.encoder_counter + 1) & 0xFF
+        self.current_counter = (self.current_counter + 1) & 0xFF
+        self._queue(
+            now,
+            FrameKind.ENCODER,
+            position=_clamp(ph.position_measured, -200.0, 200.0),
+            velocity=_clamp(ph.vel_est, -80.0, 80.0),
+            counter=self.encoder_counter,
+        )
+        self._queue(
+            now,
+            FrameKind.CURRENT,
+            current=_clamp(ph.take_mean_current(), -30.0, 30.0),
+            bus_voltage=_clamp(ph.p.bus_voltage_V, 0.0, 100.0),
+            temperature=_clamp(ph.temperature, -40.0, 200.0),
+            counter=self.current_counter,
+        )
+
+    def queue_status(self, now: int) -> None:
+        d = self.drive
+        c = d.counters
+        self._queue(
+            now,
+            FrameKind.STATUS,
+            state=int(d.state),
+            timeout_action=int(d.timeout_action),
+            fault_code=int(d.status_fault),
+            crc_errors=min(c["crc_errors"], _U16),
+            counter_errors=min(c["counter_errors"], _U16),
+            frame_errors=min(c["frame_errors"], _U16),
+        )
+        d.changed = False
+
+    def after_input(self, now: int) -> None:
+        """After a frame: a state change is announced at once, and the schedule follows."""
+        self._now = now
+        if (self.drive.feedback_hz, self.drive.sync_mode) != self._fb_cfg:
+            self._sched_feedback(now)
+        if self.drive.changed:
+            self.queue_status(now)
+
+    def advance_to(self, now: int, end: int) -> None:
+        """Run the physics from sub-step ``now`` to ``end``, handling events on the way."""
+        ph = self.physics
+        d = self.drive
+        f = self.substep_hz
+        status_period = max(1, round(f / self.status_hz)) if self.status_hz > 0 else 0
+        while now < end:
+            stop = end
+            wd = d.watchdog_deadline()
+            if wd is not None and wd < stop:
+                stop = max(wd, now)
+            if self.next_feedback is not None and self.next_feedback < stop:
+                stop = self.next_feedback
+            if self.next_status is not None and self.next_status < stop:
+                stop = self.next_status
+            if stop > now:
+                ph.advance(stop - now, d.bridge, d.i_cmd, d.brake, now / f)
+                now = stop
+            self._now = now
+            if ph.temperature > ph.p.max_temperature_C and d.state is not DriveState.ESTOP:
+                d.on_overtemperature()
+            d.check_watchdog(now)
+            if self.next_feedback is not None and now >= self.next_feedback:
+                self.queue_feedback(now)
+                self.next_feedback += max(1, round(f / d.feedback_hz))
+            if self.next_status is not None and now >= self.next_status:
+                self.queue_status(now)
+                self.next_status = now + status_period if status_period else None
+            elif d.changed:
+                self.queue_status(now)
+        self._now = end
+
+
+class EmulatorNode:
+    """Emulated drives for ``nodes`` on one python-can bus, all copies of one scenario."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        scenario: Scenario,
+        nodes: Sequence[int] | None = None,
+        seed: int = 0,
+        codec: Codec | None = None,
+    ) -> None:
+        self.bus = bus
+        self.scenario = scenario
+        self.codec = codec or default_codec()
+        node_ids = list(nodes) if nodes is not None else [1]
+        if len(set(node_ids)) != len(node_ids):
+            raise ValueError(f"duplicate node ids in {node_ids}")
+        for n in node_ids:
+            if n not in self.codec.nodes:
+                raise ValueError(f"node {n} is not in the DBC (nodes {self.codec.nodes})")
+        self.substep_hz = scenario.drive.substep_hz
+        self.joints = [EmulatedJoint(n, scenario, self.codec, seed * 1000 + n) for n in node_ids]
+        self._by_node = {j.node: j for j in self.joints}
+        c = self.codec
+        self._setpoint_ids = {c.frame_id(FrameKind.SETPOINT, j.node): j for j in self.joints}
+        self._command_ids = {c.frame_id(FrameKind.COMMAND, j.node): j for j in self.joints}
+        self._estop_id = c.frame_id(FrameKind.ESTOP)
+        self._sync_id = c.frame_id(FrameKind.SYNC)
+        self.substeps = 0
+        self._target = 0.0
+        self.counters: dict[str, int] = {
+            "received": 0,
+            "ignored": 0,
+            "estop_errors": 0,
+            "sync_errors": 0,
+            "sent": 0,
+            "send_errors": 0,
+        }
+        if scenario.hand is not None:
+            for j in self.joints:
+                j.set_hand(scenario.hand, 0.0)
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds."""
+        return self.substeps / self.substep_hz
+
+    def joint(self, node: int) -> EmulatedJoint:
+        return self._by_node[node]
+
+    def set_hand(self, node: int, script: HandScript | None) -> None:
+        """The person's hand on joint ``node``; the script's times start now."""
+        self._by_node[node].set_hand(script, self.time)
+
+    def set_effects(self, node: int | None = None, **switches: Any) -> None:
+        """Switch effects on a running joint (all joints when ``node`` is None)."""
+        for j in self.joints if node is None else [self._by_node[node]]:
+            j.scenario = j.scenario.with_effects(**switches)
+            j.physics.set_effects(j.scenario.effects)
+
+    # --- frames in ---------------------------------------------------------------------
+    def handle(self, msg: can.Message) -> None:
+        """Apply one received frame at the present sub-step; never raises on bad payloads."""
+        self.counters["received"] += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            self.counters["ignored"] += 1
+            return
+        aid = msg.arbitration_id
+        now = self.substeps
+        j = self._setpoint_ids.get(aid)
+        if j is not None:
+            j._now = now
+            try:
+                kind, _, v = self.codec.decode(aid, bytes(msg.data))
+                j.drive.on_setpoint(v["current"], int(v["mode"]), int(v["counter"]), now)
+            except FrameError as e:
+                j.drive.counters["crc_errors" if e.reason == "crc" else "frame_errors"] += 1
+            except (ValueError, TypeError, KeyError):
+                j.drive.counters["frame_errors"] += 1
+            j.after_input(now)
+            return
+        j = self._command_ids.get(aid)
+        if j is not None:
+            j._now = now
+            try:
+                _, _, v = self.codec.decode(aid, bytes(msg.data))
+                j.drive.on_command(
+                    int(v["command"]),
+                    int(v["value"]),
+                    j.physics.temperature > j.physics.p.max_temperature_C,
+                )
+            except (FrameError, ValueError, TypeError, KeyError):
+                j.drive.counters["frame_errors"] += 1
+            j.after_input(now)
+            return
+        if aid == self._estop_id:
+            try:
+                _, _, v = self.codec.decode(aid, bytes(msg.data))
+            except (FrameError, ValueError, TypeError, KeyError):
+                self.counters["estop_errors"] += 1
+                return
+            for j in self.joints:
+                j._now = now
+                j.drive.on_estop(int(v["action"]))
+                j.after_input(now)
+            return
+        if aid == self._sync_id:
+            if len(msg.data) != self.codec.layout(FrameKind.SYNC).dlc:
+                self.counters["sync_errors"] += 1
+                return
+            for j in self.joints:
+                if j.drive.sync_mode:
+                    j.queue_feedback(now)
+            return
+        self.counters["ignored"] += 1
+
+    def drain(self) -> int:
+        """Apply every frame waiting on the bus; returns how many."""
+        n = 0
+        recv = self.bus.recv
+        while True:
+            msg = recv(timeout=0)
+            if msg is None:
+                return n
+            self.handle(msg)
+            n += 1
+
+    # --- physics and frames out ----------------------------------------------------------
+    def advance_to_substep(self, end: int) -> None:
+        now = self.substeps
+        if end <= now:
+            return
+        for j in self.joints:
+            j.advance_to(now, end)
+        self.substeps = end
+
+    def flush(self) -> int:
+        """Send queued frames in time order (then ID order, as arbitration would)."""
+        out: list[tuple[int, int, can.Message]] = []
+        for j in self.joints:
+            if j.outbox:
+                out.extend(j.outbox)
+                j.outbox.clear()
+        if not out:
+            return 0
+        out.sort(key=lambda x: (x[0], x[1]))
+        send = self.bus.send
+        for _, _, msg in out:
+            try:
+                send(msg)
+                self.counters["sent"] += 1
+            except can.CanError:
+                self.counters["send_errors"] += 1
+        return len(out)
+
+    def step(self, dt: float) -> None:
+        """Lock-step: drain the bus, run the physics for ``dt`` simulated seconds, send."""
+        if not dt >= 0 or math.isinf(dt):
+            raise ValueError(f"dt must be a finite non-negative time, got {dt}")
+        self.drain()
+        self._target = max(self._target, self.time) + dt
+        self.advance_to_substep(round(self._target * self.substep_hz))
+        self.flush()
+
+    def run_for(self, seconds: float, dt: float = 0.001) -> None:
+        """Lock-step for ``seconds`` in steps of ``dt`` (drains the bus every step)."""
+        for _ in range(round(seconds / dt)):
+            self.step(dt)
+
+    def run_realtime(
+        self,
+        stop_event: threading.Event,
+        duration: float | None = None,
+        max_lag: float = 0.05,
+    ) -> dict[str, float]:
+        """Real time: physics follows the wall clock, each frame is applied when it arrives.
+
+        If the process falls more than ``max_lag`` behind (a stall), the emulator skips ahead
+        rather than racing to catch up, and counts the skipped time. Returns timing figures.
+        """
+        f = self.substep_hz
+        wall0 = time.perf_counter()
+        sim0 = self.time
+        skipped = 0.0
+        loops = 0
+        recv = self.bus.recv
+        while not stop_event.is_set():
+            elapsed = time.perf_counter() - wall0
+            if duration is not None and elapsed >= duration:
+                break
+            target = sim0 + elapsed - skipped
+            if target - self.time > max_lag:
+                skipped += target - self.time - max_lag
+                target = sim0 + elapsed - skipped
+            self.advance_to_substep(int(target * f))
+            self.flush()
+            loops += 1
+            wait = self._next_due() - target
+            msg = recv(timeout=min(max(wait, 0.0), 0.001))
+            while msg is not None:
+                elapsed = time.perf_counter() - wall0
+                self.advance_to_substep(int((sim0 + elapsed - skipped) * f))
+                self.handle(msg)
+                msg = recv(timeout=0)
+            self.flush()
+        self._target = self.time
+        return {"wall_s": time.perf_counter() - wall0, "skipped_s": skipped, "loops": loops}
+
+    def _next_due(self) -> float:
+        due = math.inf
+        for j in self.joints:
+            for s in (j.next_feedback, j.next_status, j.drive.watchdog_deadline()):
+                if s is not None and s < due:
+                    due = s
+        return due / self.substep_hz if due != math.inf else self.time + 0.001
+
+    # --- summaries -----------------------------------------------------------------------
+    def summary(self) -> list[dict[str, Any]]:
+        return [
+            {
+                "node": j.node,
+                "state": j.drive.state.name.lower(),
+                "fault": j.drive.fault.name.lower(),
+                "q": j.q,
+                "qd": j.qd,
+                "current": j.current,
+                "temperature": j.temperature,
+                **j.drive.counters,
+            }
+            for j in self.joints
+        ]

@@ -1,0 +1,372 @@
+"""One joint's physics at the sub-step: motor electrics, PI current loop, link mechanics,
+friction effects, Hall sensor, encoder with a velocity tracking loop, and winding heat.
+
+Everything is written physically and at the link, in N·m: the motor gives Kt·N·i, gravity
+takes m·g·l·sin(q − zero), friction opposes the motion. The loop in ``advance`` is the hot path
+of every emulator test, so it reads parameters into locals once per call and effects that are
+off cost one boolean test. The electrical state is integrated exactly (first-order exponential
+per sub-step); friction enters the velocity update semi-implicitly (linearised about the current
+velocity), so stiff tanh-regularised Coulomb friction stays stable; Stribeck friction and the
+holding brake use a stick/slip rule, so a stuck joint really stays stuck.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from firmware_py.emulator.scenario import JointParams
+
+# bridge modes the drive firmware asks for
+BRIDGE_OFF = 0  # all switches open: no current (coast)
+BRIDGE_CURRENT = 1  # PI current loop on the measured current
+BRIDGE_SHORT = 2  # low-side switches closed: windings shorted, back-EMF brakes (damp)
+
+HandFn = Callable[[float, float, float], float]
+
+
+class JointPhysics:
+    """State and parameters of one joint; ``advance(n, ...)`` runs n sub-steps."""
+
+    def __init__(
+        self,
+        p: JointParams,
+        effects: Mapping[str, Mapping[str, Any]],
+        substep_hz: float,
+        seed: int = 0,
+    ) -> None:
+        self.p = p
+        self.dt = 1.0 / substep_hz
+        self.rng = np.random.default_rng(seed)
+        # state
+        self.q = p.zero_angle_rad if p.q_init_rad is None else p.q_init_rad
+        self.qd = 0.0
+        self.qdd = 0.0
+        self.i = 0.0  # true winding current [A]
+        self.i_meas = 0.0  # last Hall sample [A]
+        self.voltage = 0.0  # bridge voltage last sub-step [V]
+        self.integ = 0.0  # PI integrator [V]
+        self.temperature = p.ambient_C if p.temperature_init_C is None else p.temperature_init_C
+        self.pos_est = self.q
+        self.vel_est = 0.0
+        self.hand: HandFn | None = None
+        self.hand_t0 = 0.0
+        self.hand_torque = 0.0
+        self.hand_peak = 0.0
+        self.friction_torque = 0.0  # last friction torque [N·m], opposing motion when positive
+        # feedback accumulators (mean Hall current over a feedback period)
+        self.acc_i_meas = 0.0
+        self.acc_n = 0
+        self.saturated_substeps = 0  # sub-steps with the bridge voltage at the bus limit
+        self.set_effects(effects)
+        self._resistance()
+
+    # --- configuration ---------------------------------------------------------------------
+    def set_effects(self, effects: Mapping[str, Mapping[str, Any]]) -> None:
+        """Compile the enabled effects into flat attributes for the sub-step loop."""
+        p = self.p
+        e = effects
+        self.gravity_on = "gravity" in e
+        c = e.get("coulomb")
+        self.coulomb_on = c is not None
+        self.fc_pos = float(c["pos_Nm"]) if c else 0.0
+        self.fc_neg = float(c["neg_Nm"]) if c else 0.0
+        self.v_reg = float(c["v_reg_rad_s"]) if c else 0.01
+        v = e.get("viscous")
+        self.bv_pos = float(v["pos_Nms"]) if v else 0.0
+        self.bv_neg = float(v["neg_Nms"]) if v else 0.0
+        s = e.get("stribeck")
+        self.stribeck_on = s is not None
+        self.fs = float(s["fs_Nm"]) if s else 0.0
+        self.vs = float(s["vs_rad_s"]) if s else 1.0
+        self.s_exp = float(s["exponent"]) if s else 2.0
+        lf = e.get("load_friction")
+        self.load_on = lf is not None
+        self.mu = float(lf["mu"]) if lf else 0.0
+        cg = e.get("cogging")
+        self.cogging_on = cg is not None and len(cg["amplitudes_Nm"]) > 0
+        # link torque = N · motor cogging torque
+        self.cogging = (
+            [
+                (p.gear_ratio * a, h, ph)
+                for a, h, ph in zip(
+                    cg["amplitudes_Nm"], cg["harmonics"], cg["phases_rad"], strict=True
+                )
+            ]
+            if cg
+            else []
+        )
+        tp = e.get("temperature")
+        self.temperature_on = tp is not None
+        self.k_coulomb = float(tp["k_coulomb_per_K"]) if tp else 0.0
+        self.k_viscous = float(tp["k_viscous_per_K"]) if tp else 0.0
+        self.t_ref = float(tp["reference_C"]) if tp else p.ambient_C
+        hs = e.get("high_speed")
+        self.hs_on = hs is not None
+        self.hs_knee = float(hs["knee_rad_s"]) if hs else 1.0
+        self.hs_gain = float(hs["gain_Nm"]) if hs else 0.0
+        self.hs_exp = float(hs["exponent"]) if hs else 2.0
+        fcv = e.get("friction_curve")
+        self.curve_on = fcv is not None
+        self.curve = [float(x) for x in fcv["coefs_A"]] if fcv else [0.0, 0.0, 0.0, 0.0]
+        # x = |v| [rad/s] · 60/(2π) / speed_unit_rpm
+        self.curve_x_per_rad_s = (60.0 / (2 * math.pi) / float(fcv["speed_unit_rpm"])) if fcv else 0
+        self.curve_scale_pos = float(fcv["scale_pos"]) if fcv else 0.0
+        self.curve_scale_neg = float(fcv["scale_neg"]) if fcv else 0.0
+        self.curve_v_reg = float(fcv["v_reg_rad_s"]) if fcv else 0.01
+
+    def _resistance(self) -> None:
+        """Winding resistance at the present temperature, and the electrical pole per sub-step."""
+        p = self.p
+        self.R = p.resistance_ohm * (1.0 + p.copper_alpha_per_K * (self.temperature - p.ambient_C))
+        self.a_el = math.exp(-self.R * self.dt / p.inductance_H)
+
+    def set_hand(self, fn: HandFn | None, t0: float) -> None:
+        self.hand = fn
+        self.hand_t0 = t0
+        self.hand_peak = 0.0
+        if fn is None:
+            self.hand_torque = 0.0
+
+    def friction_factors(self) -> tuple[float, float]:
+        """Coulomb and viscous multipliers at the present temperature (1 when the effect is off)."""
+        if not self.temperature_on:
+            return 1.0, 1.0
+        dT = self.temperature - self.t_ref
+        return max(0.1, 1.0 - self.k_coulomb * dT), max(0.1, 1.0 - self.k_viscous * dT)
+
+    # --- the sub-step loop -----------------------------------------------------------------
+    def advance(self, n: int, bridge: int, i_cmd: float, brake: bool, t_start: float) -> None:
+        """Run n sub-steps with the bridge in mode ``bridge`` (``i_cmd`` for the current loop)
+        and the holding brake engaged or not. ``t_start`` is the emulator time now."""
+        if n <= 0:
+            return
+        p = self.p
+        dt = self.dt
+        ktn = p.kt_link
+        kbn = p.kb_Vs_rad * p.gear_ratio
+        J = p.inertia
+        j_link = p.link_inertia
+        vbus = p.bus_voltage_V
+        wc = 2.0 * math.pi * p.current_loop_hz
+        kp = p.inductance_H * wc
+        ki_dt = p.resistance_ohm * wc * dt
+        inv_r = 1.0 / self.R
+        a_el = self.a_el
+        gain = 1.0 + p.hall_gain_error
+        off = p.hall_offset_A
+        lsb = p.hall_lsb_A
+        inv_lsb = 1.0 / lsb
+        floor = math.floor
+        sin = math.sin
+        tanh = math.tanh
+        exp = math.exp
+        # sensors
+        cnt_per_rad = p.encoder_cpr * p.gear_ratio / (2.0 * math.pi)
+        rad_per_cnt = 1.0 / cnt_per_rad
+        wb = p.velocity_bandwidth_rad_s
+        pll_kp = 2.0 * wb * dt
+        pll_ki = wb * wb * dt
+        # effects
+        gravity_on = self.gravity_on
+        mgl = p.mgl
+        zero = p.zero_angle_rad
+        kc, kv = self.friction_factors()
+        fc_pos = self.fc_pos * kc
+        fc_neg = self.fc_neg * kc
+        bv_pos = self.bv_pos * kv
+        bv_neg = self.bv_neg * kv
+        inv_vreg = 1.0 / self.v_reg
+        stick = self.stribeck_on or brake
+        fs = self.fs * kc
+        inv_vs = 1.0 / self.vs
+        s_exp = self.s_exp
+        stribeck_on = self.stribeck_on
+        load_on = self.load_on
+        mu = self.mu
+        cogging_on = self.cogging_on
+        cogging = self.cogging
+        ratio = p.gear_ratio
+        hs_on = self.hs_on
+        hs_knee = self.hs_knee
+        hs_gain = self.hs_gain
+        hs_exp = self.hs_exp
+        inv_knee = 1.0 / hs_knee
+        curve_on = self.curve_on
+        c1, c2, c3, c4 = self.curve
+        cx = self.curve_x_per_rad_s
+        csp = self.curve_scale_pos * ktn
+        csn = self.curve_scale_neg * ktn
+        inv_cvreg = 1.0 / self.curve_v_reg
+        brake_t = p.brake_torque_Nm
+        hand = self.hand
+        t_hand = t_start - self.hand_t0
+        hand_peak = self.hand_peak
+        tau_h = self.hand_torque if hand is not None else 0.0
+        # state
+        q = self.q
+        v = self.qd
+        qdd = self.qdd
+        i = self.i
+        integ = self.integ
+        pe = self.pos_est
+        ve = self.vel_est
+        u = self.voltage
+        im = self.i_meas
+        acc_im = 0.0
+        acc_i2 = 0.0
+        n_sat = 0
+        F = 0.0
+        sigma = p.hall_noise_A
+        noise = (self.rng.standard_normal(n) * sigma).tolist() if sigma > 0 else [0.0] * n
+
+        for w in noise:
+            # --- Hall sensor: offset, gain error, noise, quantisation
+            im = floor((gain * i + off + w) * inv_lsb + 0.5) * lsb
+            acc_im += im
+            # --- bridge and winding: L di/dt = u − R·i − Kb·N·v, exact over the sub-step
+            emf = kbn * v
+            if bridge == 1:
+                err = i_cmd - im
+                u = integ + kp * err
+                if u > vbus:
+                    u = vbus
+                    n_sat += 1
+                    if err < 0.0:
+                        integ += ki_dt * err
+                elif u < -vbus:
+                    u = -vbus
+                    n_sat += 1
+                    if err > 0.0:
+                        integ += ki_dt * err
+                else:
+                    integ += ki_dt * err
+                i_inf = (u - emf) * inv_r
+                i = i_inf + (i - i_inf) * a_el
+            elif bridge == 2:
+                u = 0.0
+                i_inf = -emf * inv_r
+                i = i_inf + (i - i_inf) * a_el
+            else:
+                u = 0.0
+                i = 0.0
+            acc_i2 += i * i
+            # --- torques at the link, other than friction
+            tau = ktn * i
+            tau_g = mgl * sin(q - zero) if gravity_on else 0.0
+            tau -= tau_g
+            if hand is not None:
+                tau_h = hand(t_hand, q, v)
+                t_hand += dt
+                tau += tau_h
+                if tau_h > hand_peak:
+                    hand_peak = tau_h
+                elif -tau_h > hand_peak:
+                    hand_peak = -tau_h
+            if cogging_on:
+                thm = ratio * q
+                for a, h, ph in cogging:
+                    tau += a * sin(h * thm + ph)
+            # --- friction: Coulomb level and viscous slope for the direction of motion
+            if v > 0.0 or (v == 0.0 and tau >= 0.0):
+                fc = fc_pos
+                bv = bv_pos
+                csc = csp
+            else:
+                fc = fc_neg
+                bv = bv_neg
+                csc = csn
+            if load_on:
+                # torque carried by the gear teeth: what the link needs beyond the hand's share
+                fc += mu * abs(j_link * qdd + tau_g - tau_h)
+            F = bv * v
+            dF = bv
+            av = v if v >= 0.0 else -v
+            if hs_on and av > hs_knee:
+                r = (av - hs_knee) * inv_knee
+                extra = hs_gain * r**hs_exp
+                F += extra if v > 0.0 else -extra
+                dF += hs_gain * hs_exp * r ** (hs_exp - 1.0) * inv_knee
+            if curve_on:
+                x = av * cx
+                fcurve = csc * (((c1 * x + c2) * x + c3) * x + c4)
+                th = tanh(v * inv_cvreg)
+                F += fcurve * th
+                dF += fcurve * (1.0 - th * th) * inv_cvreg
+            if stick:
+                # stick/slip: Stribeck (true stiction) or the holding brake
+                f_static = brake_t + fc if brake else (fs if fs > fc else fc)
+                if v == 0.0:
+                    if -f_static <= tau - F <= f_static:
+                        v_new = 0.0
+                        F = tau
+                    else:
+                        F += f_static if tau > 0.0 else -f_static
+                        v_new = dt * (tau - F) / J
+                else:
+                    if brake:
+                        fk = f_static
+                    elif stribeck_on:
+                        fk = fc + (f_static - fc) * exp(-((av * inv_vs) ** s_exp))
+                    else:
+                        fk = fc
+                    F += fk if v > 0.0 else -fk
+                    v_new = v + dt * (tau - F) / (J + dt * dF)
+                    if v_new * v < 0.0:
+                        v_new = 0.0  # crossed zero: stuck until the torque breaks it free
+            else:
+                if fc != 0.0:
+                    th = tanh(v * inv_vreg)
+                    F += fc * th
+                    dF += fc * (1.0 - th * th) * inv_vreg
+                v_new = v + dt * (tau - F) / (J + dt * dF)
+            qdd = (v_new - v) / dt
+            v = v_new
+            q += dt * v
+            # --- encoder counts and the drive's velocity tracking loop
+            pm = floor(q * cnt_per_rad) * rad_per_cnt
+            pe += dt * ve
+            d = pm - pe
+            pe += pll_kp * d
+            ve += pll_ki * d
+
+        self.q = q
+        self.qd = v
+        self.qdd = qdd
+        self.i = i
+        self.integ = integ if bridge == 1 else 0.0
+        self.voltage = u
+        self.i_meas = im
+        self.pos_est = pe
+        self.vel_est = ve
+        self.hand_torque = tau_h if hand is not None else 0.0
+        self.hand_peak = hand_peak
+        self.friction_torque = F
+        self.acc_i_meas += acc_im
+        self.acc_n += n
+        self.saturated_substeps += n_sat
+        # winding heat: C·dT/dt = i²·R − (T − T_amb)/R_th, over the chunk
+        tn = n * dt
+        heat = acc_i2 * dt * self.R
+        loss = (self.temperature - p.ambient_C) / p.thermal_resistance_K_W * tn
+        self.temperature += (heat - loss) / p.heat_capacity_J_K
+        self._resistance()
+
+    # --- what the drive reads ----------------------------------------------------------------
+    @property
+    def position_measured(self) -> float:
+        """Encoder position [rad at the link], quantised to counts."""
+        cnt = self.p.encoder_cpr * self.p.gear_ratio / (2.0 * math.pi)
+        return math.floor(self.q * cnt) / cnt
+
+    def take_mean_current(self) -> float:
+        """Mean Hall current since the last call (the drive's reported current)."""
+        if self.acc_n == 0:
+            return self.i_meas
+        m = self.acc_i_meas / self.acc_n
+        self.acc_i_meas = 0.0
+        self.acc_n = 0
+        return m
