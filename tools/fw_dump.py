@@ -143,7 +143,7 @@ def main(
         source: Iterable[Frame | None] = file_frames(a.file)
         if name != "any":
             source = (f for f in source if f.channel == name)
-        width = max((len(name) if name != "any" else 0), 4)
+        width = 0  # candump pads names to the longest interface; a file has no such list
     else:
         try:
             bus = open_bus(a.interface, name)

@@ -284,11 +284,13 @@ class SignalValue:
     value: float
     unit: str
     label: str | None  # the VAL_ table's name for the value, if any
+    integer: bool = False  # integer scale and offset: printed as an int, as cantools does
 
     def text(self) -> str:
+        """``name: value unit``, character for character what ``cantools decode`` prints."""
         if self.label is not None:
             return f"{self.name}: {self.label}"
-        v = int(self.value) if float(self.value).is_integer() else self.value
+        v = int(self.value) if self.integer else self.value
         return f"{self.name}: {v}" + (f" {self.unit}" if self.unit else "")
 
 
@@ -341,6 +343,7 @@ class FrameAnnotator:
                 values[s.name],
                 s.unit,
                 (s.choices or {}).get(int(values[s.name])) if s.choices else None,
+                s.scale.is_integer() and s.offset.is_integer(),
             )
             for s in layout.signals
             if s.name in values

@@ -1,0 +1,150 @@
+"""Peer test over real SocketCAN: fw-dump -L prints what can-utils' candump -L prints, line for
+line, on 1,000+ frames from the emulator; our --decode agrees with ``cantools decode``.
+
+Runs inside ../shared/tools/with-vcan (the guest has vcan0); skipped elsewhere.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from firmware_py.protocol import default_codec
+
+pytestmark = pytest.mark.vcan
+
+ROOT = Path(__file__).resolve().parent.parent
+DUMP = ROOT / "tools" / "fw_dump.py"
+DBC = ROOT / "dbc" / "firmware_py.dbc"
+PROBE_ID = 0x7FE  # not in the DBC: used only to see that both dumps are listening
+N_FRAMES = 1000
+
+
+def _vcan0_or_skip() -> None:
+    if not hasattr(socket, "AF_CAN"):
+        pytest.skip("no AF_CAN in this Python")
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
+            s.bind(("vcan0",))
+    except OSError as e:
+        pytest.skip(f"no SocketCAN vcan0 here ({e}); run through ../shared/tools/with-vcan")
+    if shutil.which("candump") is None:
+        pytest.skip("can-utils' candump not found (apt-get install -y can-utils)")
+
+
+class _Reader:
+    """Collects a subprocess's stdout lines in a thread."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.proc = proc
+        self.lines: list[str] = []
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def has_probe(self) -> bool:
+        return any(f" {PROBE_ID:03X}#" in ln for ln in list(self.lines))
+
+
+def _send_traffic(bus: can.BusABC) -> int:
+    """At least N_FRAMES frames: the controller's setpoints and the emulator's answers."""
+    codec = default_codec()
+    try:
+        from firmware_py.emulator import EmulatorNode, load_scenario
+    except ImportError:
+        EmulatorNode = None  # noqa: N806
+    if EmulatorNode is None:
+        from test_tools_dump import traffic
+
+        msgs = traffic(joints=2, cycles=N_FRAMES // 6 + 1)
+        for m in msgs:
+            bus.send(m)
+            time.sleep(0.002)
+        return len(msgs)
+    emu_bus = can.Bus(interface="socketcan", channel="vcan0")
+    emu = EmulatorNode(emu_bus, load_scenario("basic"), nodes=[1, 2])
+    sent, k = 0, 0
+    try:
+        while sent + emu.counters["sent"] < N_FRAMES:
+            for node in (1, 2):
+                bus.send(codec.setpoint(node, 0.2, 1, k))
+                sent += 1
+            emu.step(0.001)
+            k += 1
+            time.sleep(0.004)
+    finally:
+        emu_bus.shutdown()
+    return sent + emu.counters["sent"]
+
+
+def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
+    _vcan0_or_skip()
+    idle = ["-T", "4000"]
+    candump = subprocess.Popen(["candump", "-L", *idle, "vcan0"], stdout=subprocess.PIPE, text=True)
+    ours = subprocess.Popen(
+        [sys.executable, str(DUMP), "-L", *idle, "vcan0"], stdout=subprocess.PIPE, text=True
+    )
+    readers = [_Reader(candump), _Reader(ours)]
+    bus = can.Bus(interface="socketcan", channel="vcan0")
+    try:
+        deadline = time.monotonic() + 120
+        while not all(r.has_probe() for r in readers):
+            assert time.monotonic() < deadline, "the dumps never started listening"
+            assert ours.poll() is None and candump.poll() is None, "a dump exited early"
+            bus.send(can.Message(arbitration_id=PROBE_ID, is_extended_id=False, data=b"\x00"))
+            time.sleep(0.1)
+        n_sent = _send_traffic(bus)
+    finally:
+        bus.shutdown()
+    assert candump.wait(timeout=120) == 0
+    assert ours.wait(timeout=120) == 0
+    for r in readers:
+        r.thread.join(timeout=10)
+
+    def traffic_lines(r: _Reader) -> list[str]:
+        return [ln for ln in r.lines if f" {PROBE_ID:03X}#" not in ln]
+
+    theirs, mine = traffic_lines(readers[0]), traffic_lines(readers[1])
+    assert len(theirs) == n_sent >= N_FRAMES
+    assert mine == theirs
+    print(f"{len(theirs)} frames identical, e.g. {theirs[0]!r} .. {theirs[-1]!r}")
+
+    # our decoding of candump's log against cantools' decoding of it
+    log = tmp_path / "candump.log"
+    log.write_text("\n".join(theirs) + "\n")
+    ref = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
+        input=log.read_text(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout.splitlines()
+    got = subprocess.run(
+        [sys.executable, str(DUMP), "-L", "--decode", "--file", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout.splitlines()
+    assert len(ref) == len(got) == len(theirs)
+    for want, have in zip(ref, got, strict=True):
+        frame, meaning = have.split("  :: ")
+        ref_frame, ref_meaning = want.split(" :: ")
+        assert frame == ref_frame
+        assert "!" not in meaning, f"clean traffic flagged: {have}"
+        joint, decoded = meaning.split(" ", 1)
+        assert decoded == ref_meaning
+        assert ref_meaning.split("(")[0].endswith("_" + joint)
