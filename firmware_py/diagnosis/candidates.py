@@ -1,0 +1,203 @@
+"""The candidate effects: which apply to this data, and each one's shape found from the data.
+
+A candidate is one vocabulary term added to the base model. Linear coefficients are fitted later,
+all at once, through the block normal equations; here each candidate gets its nonlinear shape:
+a Stribeck velocity and exponent by a log-spaced search of the fit's SSE, a cogging period from
+the residual's spatial spectrum refined by the SSE, a temperature reference from the data. The
+search runs on a decimated copy of the rows (every k-th): shape parameters need far fewer rows
+than the final comparison.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from firmware_py.diagnosis.spectrum import PEAK_RATIO, SpatialSpectrum
+from firmware_py.model.terms import TERM_TYPES, Term, make_term
+
+VOCABULARY = (
+    "offset",
+    "gravity",
+    "coulomb",
+    "viscous",
+    "stribeck",
+    "load_friction",
+    "cogging",
+    "temperature",
+    "inertia",
+    "backemf",
+    "viscous_nonlinear",
+)
+NEEDS_GRAVITY = ("load_friction",)
+SEARCH_ROWS = 200_000
+MIN_TEMP_RANGE_C = 0.5
+MAX_HARMONICS = 4
+STRIBECK_ALPHAS = (1.0, 2.0)
+
+# effects.md: the pairs that one kind of data cannot separate, and the experiment that does
+CONFUSABLE: dict[frozenset[str], str] = {
+    frozenset({"offset", "coulomb"}): "take data at rest, or read the current while PWM is off",
+    frozenset({"viscous", "backemf"}): (
+        "change the bus voltage, or use measured instead of commanded current"
+    ),
+    frozenset({"coulomb", "viscous"}): "sweep over a wide range of constant speeds",
+    frozenset({"stribeck", "viscous_nonlinear"}): "sweep log-spaced low speeds (0.005–0.5 rad/s)",
+    frozenset({"stribeck", "coulomb"}): "sweep log-spaced low speeds (0.005–0.5 rad/s)",
+    frozenset({"load_friction", "gravity"}): (
+        "compare parity in the gravity load: move both ways at several angles"
+    ),
+    frozenset({"load_friction", "coulomb"}): (
+        "move at the same speed at angles with small and large gravity load"
+    ),
+    frozenset({"temperature", "viscous"}): "repeat the same experiment cold and warm",
+    frozenset({"temperature", "coulomb"}): "repeat the same experiment cold and warm",
+    frozenset(
+        {"inertia", "viscous"}
+    ): "excite at several frequencies with the same speed amplitude",
+    frozenset({"viscous_nonlinear", "viscous"}): "sweep constant speeds up to the fastest in use",
+    frozenset({"cogging", "gravity"}): "move slowly over a full revolution of the motor",
+}
+
+AXIS_EXPERIMENT = {
+    "qd": "a sweep of constant speeds",
+    "q": "slow moves over the whole position range",
+    "temp": "the same experiment repeated cold and warm",
+    "qdd": "excitation at several frequencies",
+    "i_cmd": "a change of bus voltage",
+    "none": "data at rest",
+}
+
+
+def separating_experiment(a: str, b: str) -> str:
+    """What to measure so that effects ``a`` and ``b`` separate."""
+    known = CONFUSABLE.get(frozenset({a, b}))
+    if known:
+        return known
+    sa, sb = TERM_TYPES[a].signature, TERM_TYPES[b].signature
+    return f"{AXIS_EXPERIMENT.get(sa.axis, sa.axis)} and {AXIS_EXPERIMENT.get(sb.axis, sb.axis)}"
+
+
+def skip_reason(effect: str, state: Mapping[str, np.ndarray], base: list[str]) -> str | None:
+    """Why ``effect`` cannot be a candidate on this data (None when it can)."""
+    if effect == "temperature":
+        if "temp" not in state:
+            return "no temp column"
+        if float(np.ptp(state["temp"])) < MIN_TEMP_RANGE_C:
+            return f"temperature varies by less than {MIN_TEMP_RANGE_C} °C"
+    if effect == "backemf" and "i_cmd" not in state:
+        return "no i_cmd column: back-EMF shows only as commanded vs measured current"
+    if effect in NEEDS_GRAVITY and "gravity" not in base:
+        return "needs gravity in the model"
+    return None
+
+
+class Searcher:
+    """In-sample SSE of the base model plus extra columns, on a decimated copy of the rows."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, state: Mapping[str, np.ndarray]) -> None:
+        self.stride = max(1, len(y) // SEARCH_ROWS)
+        xs = x[:: self.stride]
+        sc = np.sqrt(np.mean(xs * xs, axis=0)) if xs.shape[1] else np.zeros(0)
+        self.xs = xs / np.where(sc > 0, sc, 1.0)
+        self.y = y[:: self.stride]
+        self.state = {k: np.asarray(v)[:: self.stride] for k, v in state.items()}
+        self.g = self.xs.T @ self.xs
+        self.h = self.xs.T @ self.y
+        self.yty = float(self.y @ self.y)
+
+    def sse(self, extra: np.ndarray) -> float:
+        sc = np.sqrt(np.mean(extra * extra, axis=0))
+        e = extra / np.where(sc > 0, sc, 1.0)
+        cross = self.xs.T @ e
+        g = np.block([[self.g, cross], [cross.T, e.T @ e]])
+        h = np.concatenate([self.h, e.T @ self.y])
+        g += 1e-10 * max(float(np.trace(g)) / len(g), 1e-300) * np.eye(len(g))
+        theta, *_ = np.linalg.lstsq(g, h, rcond=None)
+        return max(self.yty - float(theta @ h), 0.0)
+
+    def search(
+        self, term: Term, name: str, lo: float, hi: float, points: int, log: bool = True
+    ) -> float:
+        """Set ``term.hyper[name]`` to the SSE minimiser in [lo, hi]; returns the SSE."""
+
+        def cost(u: float) -> float:
+            term.hyper[name] = math.exp(u) if log else u
+            return self.sse(term.regressors(self.state))
+
+        a, b = (math.log(lo), math.log(hi)) if log else (lo, hi)
+        grid = np.linspace(a, b, points)
+        costs = [cost(u) for u in grid]
+        k = int(np.argmin(costs))
+        res = minimize_scalar(
+            cost,
+            bounds=(grid[max(k - 1, 0)], grid[min(k + 1, points - 1)]),
+            method="bounded",
+            options={"xatol": 1e-3 * (b - a)},
+        )
+        best, sse = (res.x, float(res.fun)) if res.fun <= costs[k] else (grid[k], costs[k])
+        term.hyper[name] = math.exp(best) if log else float(best)
+        return sse
+
+
+@dataclass
+class Prepared:
+    term: Term
+    n_searched: int  # nonlinear parameters chosen from the data (count in the BIC)
+    note: str
+
+
+def _stribeck(searcher: Searcher) -> Prepared:
+    lo, hi = make_term("stribeck").hyper_bounds["vs_rad_s"]
+    best: tuple[float, Term] | None = None
+    for alpha in STRIBECK_ALPHAS:
+        t = make_term("stribeck", hyper={"alpha": alpha})
+        sse = searcher.search(t, "vs_rad_s", lo, hi, 17)
+        if best is None or sse < best[0]:
+            best = (sse, t)
+    assert best is not None
+    t = best[1]
+    return Prepared(t, 2, f"vs {t.hyper['vs_rad_s']:.3g} rad/s, α {t.hyper['alpha']:g}")
+
+
+def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
+    c0, ratio = spectrum.peak()
+    if not math.isfinite(c0):
+        c0 = 2 * spectrum.resolution if math.isfinite(spectrum.resolution) else 10.0
+    harmonics = 1
+    for k in range(2, MAX_HARMONICS + 1):
+        if spectrum.line_ratio(k * c0) < PEAK_RATIO:
+            break
+        harmonics = k
+    t = make_term("cogging", harmonics=harmonics)
+    res = spectrum.resolution if math.isfinite(spectrum.resolution) else 0.01 * c0
+    lo, hi = max(c0 - 1.5 * res, 1.0), c0 + 1.5 * res
+    searcher.search(t, "cycles_per_rev", lo, hi, 13, log=False)
+    c = t.hyper["cycles_per_rev"]
+    note = (
+        f"period {c:.5g} cycles/rev ({2 * math.pi / c * 1e3:.4g} mrad), spectral line "
+        f"{ratio:.0f}× the median, {harmonics} harmonic(s), resolution {res:.3g} cycles/rev"
+    )
+    return Prepared(t, 1, note)
+
+
+def prepare(
+    effect: str,
+    searcher: Searcher,
+    state: Mapping[str, np.ndarray],
+    spectrum: Callable[[], SpatialSpectrum],
+) -> Prepared:
+    """The candidate term for ``effect`` with its shape parameters chosen from the data."""
+    if effect == "stribeck":
+        return _stribeck(searcher)
+    if effect == "cogging":
+        return _cogging(searcher, spectrum())
+    if effect == "temperature":
+        temp = np.asarray(state["temp"], float)
+        t0 = float(np.mean(temp[: max(1, len(temp) // 100)]))
+        return Prepared(make_term("temperature", hyper={"t0_C": t0}), 0, f"T0 {t0:.3g} °C")
+    return Prepared(make_term(effect), 0, "")

@@ -1,0 +1,127 @@
+"""Where the model fails: residual RMS by operating regime, worst first, in plain words.
+
+Each regime axis is cut into bins (speed log-spaced near zero, where friction changes fastest;
+position, temperature and acceleration in equal-count bins; direction; lifting or lowering against
+gravity). A bin with too few samples is not reported: its RMS would be noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+SPEED_EDGES = (0.0, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 1e9)
+QUANTILE_BINS = 6
+MIN_SHARE = 0.01
+MIN_COUNT = 30
+REST_SPEED = 1e-3  # rad/s: "at rest" for direction and gravity regimes
+
+
+@dataclass
+class Regime:
+    axis: str  # "|qd|", "q", "direction", "gravity", "temp", "|qdd|"
+    range: str  # plain words, with units
+    lo: float
+    hi: float
+    rms: float
+    rms_elsewhere: float
+    count: int
+
+    def sentence(self) -> str:
+        return (
+            f"fails most for {self.range}: RMS {self.rms:.3g} A vs {self.rms_elsewhere:.3g} A "
+            f"elsewhere ({self.count} samples)"
+        )
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "axis": self.axis,
+            "range": self.range,
+            "rms": self.rms,
+            "rms_elsewhere": self.rms_elsewhere,
+            "count": self.count,
+        }
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def _bins_from_edges(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    return np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+
+
+def _rms(r2: np.ndarray, mask: np.ndarray) -> float:
+    n = int(mask.sum())
+    return math.sqrt(float(r2[mask].sum()) / n) if n else float("nan")
+
+
+def _speed_label(lo: float, hi: float) -> str:
+    if lo <= 0:
+        return f"|qd| < {_fmt(hi)} rad/s"
+    if hi >= 1e8:
+        return f"|qd| > {_fmt(lo)} rad/s"
+    return f"{_fmt(lo)} ≤ |qd| < {_fmt(hi)} rad/s"
+
+
+def regimes(
+    state: Mapping[str, np.ndarray], residual: np.ndarray, ig: np.ndarray | None = None
+) -> list[Regime]:
+    """Every reportable bin of every axis, worst RMS first."""
+    r2 = np.asarray(residual, float) ** 2
+    n = len(r2)
+    need = max(MIN_COUNT, int(MIN_SHARE * n))
+    out: list[Regime] = []
+
+    def add(axis: str, label: str, lo: float, hi: float, mask: np.ndarray) -> None:
+        c = int(mask.sum())
+        if c >= need and n - c >= need:
+            out.append(Regime(axis, label, lo, hi, _rms(r2, mask), _rms(r2, ~mask), c))
+
+    qd = np.asarray(state["qd"], float)
+    speed = np.abs(qd)
+    edges = np.array(SPEED_EDGES)
+    b = _bins_from_edges(speed, edges)
+    for k in range(len(edges) - 1):
+        add("|qd|", _speed_label(edges[k], edges[k + 1]), edges[k], edges[k + 1], b == k)
+
+    def quantile_axis(axis: str, x: np.ndarray, unit: str, fmt: str) -> None:
+        if np.ptp(x) <= 0:
+            return
+        e = np.unique(np.quantile(x, np.linspace(0, 1, QUANTILE_BINS + 1)))
+        if len(e) < 3:
+            return
+        bb = _bins_from_edges(x, e)
+        for k in range(len(e) - 1):
+            label = fmt.format(lo=_fmt(e[k]), hi=_fmt(e[k + 1]), unit=unit)
+            add(axis, label, float(e[k]), float(e[k + 1]), bb == k)
+
+    quantile_axis("q", np.asarray(state["q"], float), "rad", "{lo} ≤ q < {hi} {unit}")
+    moving = speed > REST_SPEED
+    add("direction", "moving forward (qd > 0)", REST_SPEED, math.inf, qd > REST_SPEED)
+    add("direction", "moving backward (qd < 0)", -math.inf, -REST_SPEED, qd < -REST_SPEED)
+    add("direction", "at rest", -REST_SPEED, REST_SPEED, ~moving)
+    if ig is not None and np.any(ig):
+        lifting = moving & (qd * ig > 0)
+        lowering = moving & (qd * ig < 0)
+        add("gravity", "moving against gravity (lifting)", 1.0, 1.0, lifting)
+        add("gravity", "moving with gravity (lowering)", -1.0, -1.0, lowering)
+    if "temp" in state and np.ptp(state["temp"]) >= 0.5:
+        quantile_axis("temp", np.asarray(state["temp"], float), "°C", "{lo} ≤ temp < {hi} {unit}")
+    if "qdd" in state:
+        quantile_axis(
+            "|qdd|", np.abs(np.asarray(state["qdd"], float)), "rad/s²", "{lo} ≤ |qdd| < {hi} {unit}"
+        )
+    out.sort(key=lambda g: -g.rms)
+    return out
+
+
+def worst_per_axis(found: list[Regime]) -> list[Regime]:
+    """The worst bin of each axis, worst first: the short list for a person to read."""
+    seen: dict[str, Regime] = {}
+    for g in found:
+        seen.setdefault(g.axis, g)
+    return sorted(seen.values(), key=lambda g: -g.rms / max(g.rms_elsewhere, 1e-12))
