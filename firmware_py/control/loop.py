@@ -23,6 +23,8 @@ from firmware_py.control.stats import Histogram
 from firmware_py.model import Mode
 from firmware_py.protocol import (
     Codec,
+    DriveCommand,
+    DriveState,
     EStopAction,
     EStopReason,
     FrameKind,
@@ -32,6 +34,7 @@ from firmware_py.protocol import (
 from firmware_py.protocol.enums import ESTOP_SOURCE_CONTROLLER
 
 ESTOP_REPEAT_S = 0.1  # while latched, the e-stop is re-broadcast this often (drives that reboot)
+CLEAR_FAULT_EVERY_S = 0.05  # while waiting, latched drives are asked to clear this often
 DISABLE_CYCLES = 3  # disable setpoints sent at the end of a ramp-down
 
 
@@ -84,6 +87,9 @@ class ControlLoop:
         self._ramp_cycles = max(1, round(config.ramp_down_s * config.rate_hz))
         self._disable_left = DISABLE_CYCLES
         self._log = log
+        self._waiting_since = 0
+        self._told: set[int] = set()  # joints whose latched drive state was reported
+        self._clear_every = max(1, round(CLEAR_FAULT_EVERY_S * config.rate_hz))
 
     # --- the cycle ------------------------------------------------------------------------
     def cycle(self, now: float) -> None:
@@ -92,7 +98,7 @@ class ControlLoop:
         n = self.cycle_index
         self._drain(n)
         self._handle_estops(n)
-        trip = self.safety.check(self.table.joints, n)
+        trip = self.safety.check(self.table.joints, n, running=self.phase is Phase.RUNNING)
         if trip is not None:
             self._on_trip(trip)
         elif (latched := self.safety.latched) is not None and (
@@ -137,18 +143,41 @@ class ControlLoop:
         if self.phase is Phase.DONE:
             return
         if self._ramp_start is not None:
-            self.phase = Phase.RAMPING if self.safety.ready() else Phase.DONE
+            self.phase = Phase.RAMPING if self.safety.ready(self.table.joints) else Phase.DONE
             if self.cycle_index - self._ramp_start >= self._ramp_cycles:
                 self.phase = Phase.DONE
             return
         if self.safety.estopped:
             self.phase = Phase.ESTOP
-        elif self.safety.ready():
+        elif self.safety.ready(self.table.joints):
             if self.phase is not Phase.RUNNING:
+                self._told.clear()
                 self._say(f"cycle {self.cycle_index}: all joints fresh, running")
             self.phase = Phase.RUNNING
         else:
+            if self.phase is not Phase.WAITING:
+                self._waiting_since = self.cycle_index
             self.phase = Phase.WAITING
+            self._recover_drives()
+
+    def _recover_drives(self) -> None:
+        """While waiting, ask drives latched in timeout (a previous controller died) or an
+        over-temperature fault to return to disabled; an e-stop needs the operator's clear."""
+        n = self.cycle_index
+        if (n - self._waiting_since) % self._clear_every:
+            return
+        for node, j in self.table.joints.items():
+            if j.drive_state in (DriveState.TIMEOUT, DriveState.FAULT):
+                if node not in self._told:
+                    self._told.add(node)
+                    self._say(f"cycle {n}: joint {node}: drive in {j.drive_state.name}, clearing")
+                msg = self.codec.message(
+                    FrameKind.COMMAND, node, command=DriveCommand.CLEAR_FAULT, value=0
+                )
+                self._send(msg)
+            elif j.drive_state is DriveState.ESTOP and node not in self._told:
+                self._told.add(node)
+                self._say(f"cycle {n}: joint {node}: drive in e-stop; clear it (estop --clear)")
 
     def _send_commands(self, now: float) -> None:
         try:

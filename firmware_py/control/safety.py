@@ -16,6 +16,9 @@ from firmware_py.control.config import JointLimits, RobotConfig
 from firmware_py.control.feedback import JointFeedback
 from firmware_py.protocol import DriveState, EStopReason
 
+ACTIVE = (DriveState.DISABLED, DriveState.ENABLED)  # states a setpoint can drive
+PASSIVE = (DriveState.TIMEOUT, DriveState.ESTOP, DriveState.FAULT)  # latched in the drive
+
 
 @dataclass(frozen=True)
 class Trip:
@@ -36,7 +39,6 @@ class Safety:
     clamped: Counter[int] = field(default_factory=Counter)  # node -> cycles the limit capped
     slewed: Counter[int] = field(default_factory=Counter)
     nonfinite: Counter[int] = field(default_factory=Counter)
-    clear_cycle: int = -1
 
     def __post_init__(self) -> None:
         self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
@@ -58,7 +60,6 @@ class Safety:
         """The operator's clear: open the latch; joints must show fresh feedback again."""
         self.latched = None
         self.armed.clear()
-        self.clear_cycle = cycle
         for n in self.prev:
             self.prev[n] = 0.0
 
@@ -67,8 +68,11 @@ class Safety:
         return self.latched is not None
 
     # --- feedback checks ------------------------------------------------------------------
-    def check(self, fb: Mapping[int, JointFeedback], cycle: int) -> Trip | None:
-        """Run every feedback check for this cycle; returns the trip if one happened now."""
+    def check(
+        self, fb: Mapping[int, JointFeedback], cycle: int, running: bool = True
+    ) -> Trip | None:
+        """Run every feedback check for this cycle; returns the trip if one happened now.
+        ``running``: the drives were enabled, so a drive that went passive is a fault."""
         before = self.latched
         for node, lim in self.limits.items():
             j = fb[node]
@@ -97,15 +101,22 @@ class Safety:
                     EStopReason.UNSPECIFIED,
                     f"joint {node}: q = {j.q:.3f} rad outside [{lim.q_min}, {lim.q_max}]",
                 )
-            if j.drive_state is DriveState.FAULT and j.status_cycle > self.clear_cycle:
+            if running and j.drive_state in PASSIVE:
                 self.trip(
-                    cycle, EStopReason.DRIVE_FAULT, f"joint {node}: drive fault {j.fault.name}"
+                    cycle,
+                    EStopReason.DRIVE_FAULT,
+                    f"joint {node}: drive went to {j.drive_state.name} (fault {j.fault.name})",
                 )
         return self.latched if self.latched is not before else None
 
-    def ready(self) -> bool:
-        """Every joint has fresh feedback and the latch is open: setpoints may enable drives."""
-        return self.latched is None and len(self.armed) == len(self.limits)
+    def ready(self, fb: Mapping[int, JointFeedback]) -> bool:
+        """The latch is open, every joint has fresh feedback and its drive last reported
+        disabled or enabled: setpoints may enable the drives."""
+        return (
+            self.latched is None
+            and len(self.armed) == len(self.limits)
+            and all(fb[n].drive_state in ACTIVE for n in self.limits)
+        )
 
     # --- output limits --------------------------------------------------------------------
     def limit(self, node: int, current: float) -> float:

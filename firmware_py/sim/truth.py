@@ -19,6 +19,7 @@ from firmware_py.model import (
     Gravity,
     JointModel,
     LoadFriction,
+    LookupTable,
     SpeedPolynomial,
     Stribeck,
     Temperature,
@@ -26,6 +27,7 @@ from firmware_py.model import (
 )
 
 # effects whose model term is exact (up to tanh smoothing and the emulator's stick/slip rule)
+VISCOUS_TABLE_RAD_S = 80.0  # the DBC's velocity range: the table is exact within it
 REPRESENTABLE = ("gravity", "coulomb", "viscous", "load_friction", "cogging", "temperature")
 
 
@@ -33,8 +35,6 @@ def unrepresented(scenario: Any) -> list[str]:
     """Enabled effects, or parameter choices, that ``truth_model`` can only approximate."""
     out = [e for e in scenario.effects if e not in REPRESENTABLE]
     v = scenario.effects.get("viscous")
-    if v is not None and v["pos_Nms"] != v["neg_Nms"]:
-        out.append("viscous (direction-dependent)")
     if "temperature" in scenario.effects:
         c = scenario.effects.get("coulomb")
         if c is not None and c["pos_Nm"] != c["neg_Nm"]:
@@ -70,7 +70,17 @@ def truth_model(scenario: Any) -> JointModel:
         )
     v = e.get("viscous")
     if v is not None:
-        terms.append(Viscous(coefs=np.array([0.5 * (v["pos_Nms"] + v["neg_Nms"]) / ktn])))
+        if v["pos_Nms"] == v["neg_Nms"]:
+            terms.append(Viscous(coefs=np.array([v["pos_Nms"] / ktn])))
+        else:  # a slope per direction is piecewise linear in q̇: a 3-point table is exact
+            vm = VISCOUS_TABLE_RAD_S
+            terms.append(
+                LookupTable(
+                    axis="qd",
+                    breakpoints=(-vm, 0.0, vm),
+                    coefs=np.array([-vm * v["neg_Nms"] / ktn, 0.0, vm * v["pos_Nms"] / ktn]),
+                )
+            )
     lf = e.get("load_friction")
     if lf is not None:
         smooth = float(c["v_reg_rad_s"]) if c is not None else 0.01
