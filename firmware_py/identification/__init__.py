@@ -1,1 +1,1 @@
-"""TODO"""
+"""Identification: the seed papers' experiments run over the bus, and their analyses."""
