@@ -1,0 +1,40 @@
+"""Opening the daemon's bus, with errors a person can act on.
+
+``udp_multicast`` is refused outside ``with-netns``: its frames would otherwise reach the local
+network, which must never carry our traffic.
+"""
+
+from __future__ import annotations
+
+import os
+
+import can
+
+NETNS_ENV = "WITH_NETNS"  # set by ../shared/tools/with-netns inside its private namespace
+
+
+class BusOpenError(RuntimeError):
+    """The bus could not be opened; the message says what to do."""
+
+
+def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
+    if interface == "udp_multicast" and not os.environ.get(NETNS_ENV):
+        raise BusOpenError(
+            "udp_multicast is only allowed inside ../shared/tools/with-netns "
+            "(its frames would leave this machine otherwise)"
+        )
+    kw: dict[str, object] = {}
+    if interface == "virtual":
+        kw["receive_own_messages"] = False
+    elif bitrate is not None and interface not in ("socketcan", "udp_multicast"):
+        kw["bitrate"] = bitrate  # SocketCAN's bitrate is set with `ip link`, not here
+    try:
+        return can.Bus(interface=interface, channel=channel, **kw)
+    except (OSError, can.CanError, ValueError, ImportError) as e:
+        hint = ""
+        if interface == "socketcan":
+            hint = (
+                " (this kernel may have no SocketCAN: run under ../shared/tools/with-vcan, "
+                "or use --interface virtual)"
+            )
+        raise BusOpenError(f"cannot open {interface} bus {channel!r}: {e}{hint}") from e
