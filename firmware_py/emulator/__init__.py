@@ -6,6 +6,7 @@ rest of the project; every effect is simulated physically here, never borrowed f
 
 from firmware_py.emulator.drive import DriveFirmware
 from firmware_py.emulator.hand import HandScript, Push, SpringDrag
+from firmware_py.emulator.harness import Rig
 from firmware_py.emulator.node import EmulatedJoint, EmulatorNode
 from firmware_py.emulator.physics import JointPhysics
 from firmware_py.emulator.scenario import (
@@ -28,6 +29,7 @@ __all__ = [
     "JointParams",
     "JointPhysics",
     "Push",
+    "Rig",
     "Scenario",
     "SpringDrag",
     "load_scenario",

@@ -250,6 +250,13 @@ class JointPhysics:
                 u = 0.0
                 i_inf = -emf * inv_r
                 i = i_inf + (i - i_inf) * a_el
+            elif emf > vbus or emf < -vbus:
+                # bridge off but the motor outruns the bus: the freewheel diodes conduct
+                u = vbus if emf > 0.0 else -vbus
+                i_inf = (u - emf) * inv_r
+                i = i_inf + (i - i_inf) * a_el
+                if i * emf > 0.0:
+                    i = 0.0
             else:
                 u = 0.0
                 i = 0.0
