@@ -110,8 +110,11 @@ class _Sampler:
         return SimResult(rate_hz, np.asarray(self.t), joints, loop, emu, clock)
 
 
-def _virtual_pair(prefix: str) -> tuple[can.BusABC, can.BusABC]:
-    channel = f"{prefix}-{uuid.uuid4().hex}"
+def unique_channel(prefix: str) -> str:
+    return f"{prefix}-{uuid.uuid4().hex}"
+
+
+def _virtual_pair(channel: str) -> tuple[can.BusABC, can.BusABC]:
     return (
         can.Bus(interface="virtual", channel=channel),
         can.Bus(interface="virtual", channel=channel),
@@ -151,8 +154,8 @@ class LockStep:
         if self.config.nodes != self.nodes:
             raise ValueError(f"config joints {self.config.nodes} differ from nodes {self.nodes}")
         self.source = source
-        self.bus_emu, self.bus_ctl = _virtual_pair("lockstep")
-        self.channel = self.bus_emu.channel_info
+        self.channel = unique_channel("lockstep")
+        self.bus_emu, self.bus_ctl = _virtual_pair(self.channel)
         self.recorder = FrameRecorder(record, channel="vcan0") if record else None
         self.emulator = EmulatorNode(self.bus_emu, scenario, nodes=list(self.nodes), seed=seed)
         _apply_hand(self.emulator, self.nodes, hand)
@@ -258,7 +261,7 @@ def run_threaded(
     Samples are taken after each daemon cycle (reading the emulator from the other thread)."""
     nodes = tuple(nodes)
     cfg = config or make_config(nodes, rate_hz=rate_hz)
-    bus_emu, bus_ctl = _virtual_pair("threaded")
+    bus_emu, bus_ctl = _virtual_pair(unique_channel("threaded"))
     rec = FrameRecorder(record, channel="vcan0") if record else None
     stop = threading.Event()
     emu = EmulatorNode(bus_emu, scenario, nodes=list(nodes), seed=seed)
