@@ -93,6 +93,12 @@ class RobotConfig:
             raise ConfigError(f"{where}: rate_hz = {self.rate_hz} outside 1..10000")
         if self.stale_cycles < 1:
             raise ConfigError(f"{where}: stale_cycles must be at least 1")
+        fb = self.feedback_hz or self.rate_hz
+        if fb <= 0 or self.stale_cycles < math.ceil(self.rate_hz / fb - 1e-9):
+            raise ConfigError(
+                f"{where}: feedback at {fb:g} Hz arrives every {self.rate_hz / fb:g} cycles, "
+                f"more than stale_cycles = {self.stale_cycles}: raise stale_cycles or feedback_hz"
+            )
         if self.bitrate is not None and self.bitrate <= 0:
             raise ConfigError(f"{where}: bitrate must be positive")
         if self.mode is Mode.LFZG and not 0.0 < self.xi < 1.0:

@@ -79,6 +79,7 @@ class ControlLoop:
         self.lateness = Histogram("lateness")
         self.overruns = 0
         self.send_errors = 0
+        self.sent = 0  # frames sent (setpoints, e-stops, drive commands)
         self.estops_sent = 0
         self.messages: list[str] = []  # operator-facing events, in order
         self._estop_counter = 0
@@ -230,6 +231,7 @@ class ControlLoop:
         except can.CanError:
             self.send_errors += 1
             return
+        self.sent += 1
         if self.recorder is not None:
             self.recorder.add(msg, rx=False)
 
