@@ -44,6 +44,8 @@ CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's.
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
 SEPARATION_COSINE = 0.995
 IG_PASSES = 2
+REST_SPEED = 0.002  # rad/s
+FLOOR_GATE = 1.25  # a base within this factor of the noise floor has nothing left to find
 
 
 @dataclass
@@ -181,9 +183,10 @@ class Diagnosis:
 
 # ---------------------------------------------------------------------------------------
 def joint_state(
-    samples: Samples, joint: int | None
+    samples: Samples, joint: int | None, rest_speed: float = 0.0
 ) -> tuple[int, dict[str, np.ndarray], np.ndarray]:
-    """One joint's model input (qdd estimated when missing) and measured current."""
+    """One joint's model input (qdd estimated when missing) and measured current; samples with
+    |qd| < ``rest_speed`` are dropped (after qdd is estimated on the continuous record)."""
     nodes = samples.joints
     if joint is None:
         if len(nodes) != 1:
@@ -198,7 +201,12 @@ def joint_state(
     if "qdd" not in state:
         state["qdd"] = acceleration(s["t"], s["qd"])
     state["t"] = s["t"]
-    return joint, state, np.asarray(s["i"], float)
+    y = np.asarray(s["i"], float)
+    if rest_speed > 0:
+        moving = np.abs(state["qd"]) >= rest_speed
+        state = {k: v[moving] for k, v in state.items()}
+        y = y[moving]
+    return joint, state, y
 
 
 def _set_coefs(model: JointModel, theta: np.ndarray) -> None:
@@ -265,9 +273,13 @@ def diagnose(
     n_blocks: int = DEFAULT_BLOCKS,
     candidates: Sequence[str] = VOCABULARY,
     score_as_is: bool = False,
+    rest_speed: float = REST_SPEED,
 ) -> Diagnosis:
-    """Diagnose one joint's data against the base model (a fitted model, or effect names)."""
-    joint, state, y = joint_state(samples, joint)
+    """Diagnose one joint's data against the base model (a fitted model, or effect names).
+    Samples at rest (|qd| < ``rest_speed``) are left out: static friction there can take any
+    value up to breakaway, so no function of the state predicts the current."""
+    joint, state, y = joint_state(samples, joint, rest_speed)
+    at_rest = len(samples.joint(joint)) - len(y)
     n = len(y)
     bounds = block_bounds(n, n_blocks)
     given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
@@ -327,7 +339,8 @@ def diagnose(
     r_rich = y - everything @ theta_all
     del everything
     n_eff = min(effective_samples(r_rich), float(n))
-    floor = noise_floor(r_rich, bounds)
+    floor = noise_floor(r_rich, s["t"], bounds)
+    at_floor = base_score.heldout_rms <= FLOOR_GATE * floor
 
     found: list[Candidate] = []
     for prep, cols in zip(prepared, cols_of, strict=True):
@@ -341,7 +354,7 @@ def diagnose(
         dbic = n_eff * math.log(max(sse1, 1e-300) / max(sse0, 1e-300)) + k * math.log(n_eff)
         err = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
         better = int(np.sum(ho < base_ho))
-        sig = gain >= MIN_HELDOUT_GAIN and dbic < BIC_THRESHOLD
+        sig = gain >= MIN_HELDOUT_GAIN and dbic < BIC_THRESHOLD and not at_floor
         params = _params(prep.term, theta[p0:])
         prep.term.coefs = theta[p0:].copy()
         shape = f"; {prep.note}" if prep.note else ""
@@ -362,6 +375,16 @@ def diagnose(
     verdict = next((c.effect for c in found if c.significant), "none")
 
     warnings = [f"{e} is not in the effect vocabulary; it is kept in the base" for e in unknown]
+    if at_rest:
+        warnings.append(
+            f"{at_rest} samples at rest (|qd| < {rest_speed:g} rad/s) left out: static friction "
+            "there is indeterminate"
+        )
+    if at_floor:
+        warnings.append(
+            f"the base model's held-out RMS is within {FLOOR_GATE:g}× the noise floor: "
+            "nothing left for a candidate to explain"
+        )
     warnings += _base_separation(model, g0)
     then: list[str] = []
     if verdict != "none":
@@ -448,3 +471,15 @@ def _base_separation(model: JointModel, gram: BlockGram) -> list[str]:
                     f"({100 * cos[i, j]:.1f}% alike): {exp}"
                 )
     return out
+
+
+def heldout_score(
+    samples: Samples,
+    model: JointModel,
+    joint: int | None = None,
+    rest_speed: float = REST_SPEED,
+) -> BaseScore:
+    """Held-out RMS and fit % of ``model``'s structure on ``samples`` (its shape parameters
+    kept, its linear coefficients refitted per held-out block): what ``fit`` records in each
+    model-file version and what ``compare`` ranks."""
+    return diagnose(samples, model, joint, candidates=(), rest_speed=rest_speed).base

@@ -1,9 +1,11 @@
 """How much of the residual is noise: the noise floor and the effective sample size.
 
-Noise floor: a model-free estimate from first differences. Every effect in the vocabulary is
-smooth at the sample rate (or steps rarely, at velocity reversals), while sensor noise changes
-from one sample to the next, so var(Δr) ≈ 2σ². The median absolute deviation keeps the rare steps
-out. It is computed on the residual of the richest model, so little signal is left to leak in.
+Noise floor: the residual power above the mechanical bandwidth. Every effect in the vocabulary
+lives below ~25 Hz in time (the joint cannot move faster), while sensor noise and the current
+loop's jitter spread over the whole band, and are often coloured by the drive's filters, so a
+plain first difference would understate them. The residual of the richest model is high-passed
+at ``NOISE_CUTOFF_HZ`` (zero phase) and its power scaled up by the share of a white spectrum the
+filter removed. ``difference_sigma`` (first differences, MAD) is kept as the white-noise view.
 
 Effective sample size: residuals at 1 kHz are autocorrelated, so n rows hold far fewer independent
 errors. n_eff = n / τ with τ the integrated autocorrelation time of the residual (summed until
@@ -16,12 +18,43 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from firmware_py.data.derivative import segments
 
 MAD_TO_SIGMA = 1.482602218505602
+NOISE_CUTOFF_HZ = 25.0
 MAX_ACF_SAMPLES = 1 << 20
 
 
-def noise_floor(residual: np.ndarray, bounds: Sequence[slice] | None = None) -> float:
+def noise_floor(
+    residual: np.ndarray, t: np.ndarray, bounds: Sequence[slice] | None = None
+) -> float:
+    """RMS [A] of the residual above the mechanical bandwidth, scaled to the whole band."""
+    r = np.asarray(residual, float)
+    t = np.asarray(t, float)
+    parts = []
+    for b in bounds or [slice(0, len(r))]:
+        off = b.start or 0
+        parts += [slice(off + s.start, off + s.stop) for s in segments(t[b])]
+    power, count = 0.0, 0
+    for sl in parts:
+        rr, tt = r[sl], t[sl]
+        if len(rr) < 64:
+            continue
+        fs = 1.0 / float(np.median(np.diff(tt)))
+        fc = min(NOISE_CUTOFF_HZ, 0.25 * fs)
+        sos = butter(4, fc / (fs / 2), btype="highpass", output="sos")
+        hf = sosfiltfilt(sos, rr)
+        keep = 1.0 - fc / (fs / 2)
+        power += float(hf @ hf) / keep
+        count += len(hf)
+    if count == 0:
+        return difference_sigma(r)
+    return math.sqrt(power / count)
+
+
+def difference_sigma(residual: np.ndarray, bounds: Sequence[slice] | None = None) -> float:
     """Robust σ of the white part of ``residual`` [A], from first differences within blocks."""
     r = np.asarray(residual, float)
     parts = [np.diff(r[sl]) for sl in bounds] if bounds else [np.diff(r)]

@@ -1,0 +1,51 @@
+"""The ladder: every version of a model scored on the same data, and a plot of the error falling.
+
+Each version in the model file's history is refitted on training blocks and scored on held-out
+contiguous time blocks (held-out RMS, fit %), compared with the version before it by ΔBIC on
+the effective sample size, and also scored as stored, without refitting.
+
+examples:
+  firmware-py compare excite.csv --model model.toml
+  firmware-py compare excite.csv --model model.toml --joint 2 --plot ladder.png --json ladder.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from firmware_py.data.capture import read_samples
+from firmware_py.data.samples import DataError
+from firmware_py.diagnosis.diagnose import REST_SPEED
+from firmware_py.diagnosis.ladder import ladder, ladder_table, plot_ladder
+from firmware_py.model.file import ModelFile, ModelFileError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="sample CSV, or a .log/.asc/.blf capture")
+    p.add_argument("--model", required=True, help="the model file whose history to score")
+    p.add_argument("--joint", type=int, help="joint (node) number")
+    p.add_argument("--plot", default=None, help="PNG of the error falling (default: ladder.png)")
+    p.add_argument("--json", metavar="OUT", help="write the ladder as JSON")
+    p.add_argument("--rest-speed", type=float, default=REST_SPEED, help="as for diagnose")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        samples = read_samples(args.data)
+        mf = ModelFile.load(args.model)
+        node, rungs, floor = ladder(samples, mf, args.joint, args.rest_speed)
+    except (DataError, ModelFileError, ValueError) as e:
+        print(f"firmware-py compare: {e}", file=sys.stderr)
+        return 1
+    print(f"joint {node}: {len(rungs)} versions scored on {args.data}")
+    print(ladder_table(rungs, floor))
+    plot = args.plot or str(Path(args.model).with_name("ladder.png"))
+    plot_ladder(rungs, floor, plot)
+    print(f"plot: {plot}")
+    if args.json:
+        doc = {"joint": node, "noise_floor": floor, "versions": [r.as_json() for r in rungs]}
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    return 0

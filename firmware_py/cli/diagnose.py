@@ -1,0 +1,87 @@
+"""Compare a model with measurements, see where it fails, and name the missing effect.
+
+The base model is fitted on training blocks and scored on held-out contiguous time blocks; the
+held-out residual is broken down by regime (speed, position, direction, gravity, temperature,
+acceleration); every vocabulary effect not in the base is tried, ranked by held-out RMS and gated
+on ΔBIC (effective sample size) and a minimum held-out gain. The verdict is the effect to add.
+
+DATA is a sample CSV (t, joint, q, qd, i; optional qdd, temp, i_cmd, phase) or a candump
+.log / .asc / .blf capture, decoded with the project's DBC.
+
+examples:
+  firmware-py diagnose excite.csv --terms offset,gravity,coulomb,viscous
+  firmware-py diagnose excite.csv --model model.toml --joint 1 --json diag.json --report out/
+  firmware-py diagnose capture.blf --joint 2 --terms offset,gravity,coulomb,viscous
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from firmware_py.data.capture import read_samples
+from firmware_py.data.samples import DataError
+from firmware_py.diagnosis.candidates import VOCABULARY
+from firmware_py.diagnosis.diagnose import REST_SPEED, diagnose
+from firmware_py.model.file import ModelFile, ModelFileError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="sample CSV, or a .log/.asc/.blf capture")
+    p.add_argument("--joint", type=int, help="joint (node) number; needed if the data has several")
+    base = p.add_mutually_exclusive_group(required=True)
+    base.add_argument(
+        "--terms", help=f"base model effects, comma-separated ({', '.join(VOCABULARY)})"
+    )
+    base.add_argument("--model", help="a model file: its terms are the base; also scored as is")
+    p.add_argument("--json", metavar="OUT", help="write the result as JSON (currents in A)")
+    p.add_argument("--report", metavar="DIR", help="write PNG plots and index.html to DIR")
+    p.add_argument("--blocks", type=int, default=10, help="held-out time blocks (default 10)")
+    p.add_argument(
+        "--rest-speed",
+        type=float,
+        default=REST_SPEED,
+        help=f"leave out samples with |qd| below this [rad/s] (default {REST_SPEED}; 0 keeps all)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        samples = read_samples(args.data)
+        if args.model:
+            mf = ModelFile.load(args.model)
+            joint = args.joint if args.joint is not None else None
+            if joint is None and len(mf.joints) == 1:
+                joint = next(iter(mf.joints))
+            base = mf.joint(joint)
+            result = diagnose(
+                samples, base, joint, args.blocks, score_as_is=True, rest_speed=args.rest_speed
+            )
+        else:
+            terms = [t.strip() for t in args.terms.split(",") if t.strip()]
+            unknown = [t for t in terms if t not in VOCABULARY]
+            if unknown:
+                print(
+                    f"firmware-py diagnose: unknown effect(s) {', '.join(unknown)}; "
+                    f"known: {', '.join(VOCABULARY)}",
+                    file=sys.stderr,
+                )
+                return 2
+            result = diagnose(samples, terms, args.joint, args.blocks, rest_speed=args.rest_speed)
+    except (DataError, ModelFileError, ValueError) as e:
+        print(f"firmware-py diagnose: {e}", file=sys.stderr)
+        return 1
+    for note in samples.notes:
+        print(f"data: {note}")
+    print(result.summary())
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.as_json(), indent=2, allow_nan=True) + "\n")
+        print(f"JSON written to {args.json}")
+    if args.report:
+        from firmware_py.diagnosis.report import write_report
+
+        index = write_report(result, args.report)
+        print(f"report: {index}")
+    return 0

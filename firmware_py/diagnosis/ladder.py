@@ -1,0 +1,126 @@
+"""The ladder: every version of a model scored on the same data, to watch the error fall.
+
+Each version's structure is refitted on training blocks and scored on held-out blocks (its shape
+parameters kept), and its coefficients as stored are scored as they stand. ΔBIC between
+consecutive versions uses one effective sample size, from the residual of the last version.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_py.data.samples import Samples
+from firmware_py.diagnosis.diagnose import REST_SPEED, diagnose, joint_state
+from firmware_py.diagnosis.noise import effective_samples
+from firmware_py.model.file import ModelFile
+
+
+@dataclass
+class Rung:
+    version: int
+    terms: list[str]
+    note: str
+    n_coefs: int
+    rms: float
+    heldout_rms: float
+    fit_percent: float
+    as_stands_rms: float
+    recorded_heldout_rms: float | None
+    delta_bic: float  # against the previous rung (0 for the first)
+
+    def as_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def ladder(
+    samples: Samples, mf: ModelFile, joint: int | None = None, rest_speed: float = REST_SPEED
+) -> tuple[int, list[Rung], float]:
+    """(joint, rungs, noise floor) for every version of ``joint`` in the file."""
+    if joint is None:
+        joint = next(iter(mf.joints)) if len(mf.joints) == 1 else None
+    if joint is None:
+        raise ValueError(f"the model file has joints {sorted(mf.joints)}: say which with --joint")
+    versions = mf.versions(joint) or []
+    if not versions:
+        raise ValueError(f"the model file has no history for joint {joint}")
+    node, state, y = joint_state(samples, joint if joint in samples.joints else None, rest_speed)
+    results = [
+        diagnose(samples, v.model, node, candidates=(), rest_speed=rest_speed) for v in versions
+    ]
+    last = results[-1]
+    n_eff = effective_samples(last.residual) if last.measured is not None else float(len(y))
+    floor = last.noise_floor
+    rungs: list[Rung] = []
+    prev: tuple[float, int] | None = None
+    for v, r in zip(versions, results, strict=True):
+        k = sum(len(t.coef_names) for t in v.model.terms)
+        sse = r.base.rms**2 * len(y)
+        pred = v.model.predict(state)
+        dbic = 0.0
+        if prev is not None:
+            dbic = n_eff * math.log(max(sse, 1e-300) / max(prev[0], 1e-300)) + (
+                k - prev[1]
+            ) * math.log(n_eff)
+        prev = (sse, k)
+        rungs.append(
+            Rung(
+                version=v.version,
+                terms=v.model.effects,
+                note=v.note,
+                n_coefs=k,
+                rms=r.base.rms,
+                heldout_rms=r.base.heldout_rms,
+                fit_percent=r.base.fit_percent,
+                as_stands_rms=float(np.sqrt(np.mean((y - pred) ** 2))),
+                recorded_heldout_rms=v.heldout_rms_A,
+                delta_bic=dbic,
+            )
+        )
+    return node, rungs, floor
+
+
+def ladder_table(rungs: list[Rung], floor: float) -> str:
+    lines = [
+        f"{'ver':>4} {'held-out RMS':>13} {'fit %':>7} {'ΔBIC':>10} {'as stored':>10}  terms",
+    ]
+    for r in rungs:
+        lines.append(
+            f"v{r.version:<3} {r.heldout_rms:11.4g} A {r.fit_percent:7.1f} {r.delta_bic:10.1f} "
+            f"{r.as_stands_rms:8.4g} A  {', '.join(r.terms)}"
+        )
+    if rungs:
+        first, lastr = rungs[0], rungs[-1]
+        drop = 1 - lastr.heldout_rms / first.heldout_rms if first.heldout_rms > 0 else 0.0
+        lines.append(
+            f"held-out RMS {first.heldout_rms:.4g} → {lastr.heldout_rms:.4g} A "
+            f"({100 * drop:.0f}% lower); noise floor {floor:.4g} A "
+            f"({lastr.heldout_rms / floor:.2f}× the floor)"
+        )
+    return "\n".join(lines)
+
+
+def plot_ladder(rungs: list[Rung], floor: float, path: str) -> None:
+    """A PNG of the held-out error falling, version by version, against the noise floor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    x = np.arange(len(rungs))
+    ax.plot(x, [r.heldout_rms for r in rungs], "o-", label="held-out RMS (refitted)")
+    ax.plot(x, [r.as_stands_rms for r in rungs], "s--", alpha=0.6, label="as stored")
+    ax.axhline(floor, color="k", ls=":", label=f"noise floor {floor:.3g} A")
+    ax.axhline(1.5 * floor, color="grey", ls=":", lw=0.8, label="1.5 × floor")
+    ax.set_xticks(x, [f"v{r.version}\n+{r.terms[-1] if r.terms else '-'}" for r in rungs])
+    ax.set_ylabel("current error [A]")
+    ax.set_yscale("log")
+    ax.set_title("the ladder: error by model version")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
