@@ -1,0 +1,220 @@
+"""Virtual DC-servo joints answering on a CAN bus, in real time, until SIGINT or SIGTERM.
+
+Each joint is a copy of the scenario's joint on nodes 1..N: it answers setpoints, SYNC,
+DriveCommand and EStop frames as a drive would, and sends Encoder and Current feedback and a
+Status heartbeat. Effects can be switched and tuned from the command line.
+
+examples:
+  firmware-py emulate                                   # teo_shoulder, 1 joint, virtual bus
+  firmware-py emulate --interface socketcan --channel vcan0 --joints 6
+  firmware-py emulate --scenario jitri_link --effect stribeck=on --set stribeck.fs_Nm=9
+  firmware-py emulate --effect viscous=off --timeout-action damp --watchdog-ms 50
+  firmware-py emulate --list                            # scenarios and their effects
+  with-netns firmware-py emulate --interface udp_multicast --channel 239.74.163.2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import can
+
+from firmware_py.emulator import EFFECT_DEFAULTS, EmulatorNode, Scenario, load_scenario
+from firmware_py.emulator.scenario import scenario_names
+from firmware_py.protocol import (
+    BusOverloadError,
+    FrameKind,
+    FrameRate,
+    check_load,
+    default_codec,
+    plan_load,
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--interface", default="virtual", help="python-can interface (virtual)")
+    p.add_argument("--channel", default="vcan0", help="bus channel (vcan0)")
+    p.add_argument("--bitrate", type=int, default=None, help="bus bitrate, for the load check")
+    p.add_argument("--scenario", default="teo_shoulder", help="name or TOML path (teo_shoulder)")
+    p.add_argument("--joints", type=int, default=1, help="number of joints, nodes 1..N (1)")
+    p.add_argument("--nodes", default=None, help="explicit node ids, e.g. 1,2,5")
+    p.add_argument("--feedback-hz", type=float, default=None, help="feedback rate (1000)")
+    p.add_argument("--status-hz", type=float, default=None, help="heartbeat rate (50)")
+    p.add_argument("--watchdog-ms", type=float, default=None, help="setpoint timeout (20)")
+    p.add_argument("--timeout-action", choices=["brake", "damp", "coast"], default=None)
+    p.add_argument("--sync", action="store_true", help="answer feedback on SYNC only")
+    p.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (0)")
+    p.add_argument(
+        "--effect",
+        action="append",
+        default=[],
+        metavar="NAME=on|off",
+        help=f"switch an effect: {', '.join(EFFECT_DEFAULTS)}",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="EFFECT.PARAM=VALUE",
+        help="set an effect parameter (also switches the effect on)",
+    )
+    p.add_argument("--list", action="store_true", help="list scenarios and effects, then exit")
+    p.add_argument("--json", action="store_true", help="print the final summary as JSON")
+
+
+def _parse_on_off(s: str) -> tuple[str, bool]:
+    name, sep, val = s.partition("=")
+    if not sep or val.lower() not in ("on", "off", "1", "0", "true", "false"):
+        raise ValueError(f"--effect {s!r}: expected NAME=on or NAME=off")
+    return name, val.lower() in ("on", "1", "true")
+
+
+def build_scenario(args: argparse.Namespace) -> Scenario:
+    sc = load_scenario(args.scenario)
+    switches: dict[str, Any] = {}
+    for e in args.effect:
+        name, on = _parse_on_off(e)
+        switches[name] = on
+    params: dict[str, dict[str, Any]] = {}
+    for s in args.set:
+        key, sep, val = s.partition("=")
+        effect, dot, param = key.partition(".")
+        if not sep or not dot:
+            raise ValueError(f"--set {s!r}: expected EFFECT.PARAM=VALUE")
+        v: Any = [float(x) for x in val.split(",")] if "," in val else float(val)
+        params.setdefault(effect, {})[param] = v
+    for effect, p in params.items():
+        if switches.get(effect) is False:
+            raise ValueError(f"--set {effect}.*: but --effect {effect}=off")
+        switches[effect] = p
+    if switches:
+        sc = sc.with_effects(**switches)
+    drive: dict[str, Any] = {}
+    if args.feedback_hz is not None:
+        drive["feedback_hz"] = args.feedback_hz
+    if args.status_hz is not None:
+        drive["status_hz"] = args.status_hz
+    if args.watchdog_ms is not None:
+        drive["watchdog_ms"] = args.watchdog_ms
+    if args.timeout_action is not None:
+        drive["timeout_action"] = args.timeout_action
+    if args.sync:
+        drive["sync_mode"] = True
+    return sc.replace_drive(**drive) if drive else sc
+
+
+def _load_rates(sc: Scenario, nodes: list[int]) -> list[FrameRate]:
+    codec = default_codec()
+    rates = []
+    fb = 0.0 if sc.drive.sync_mode else sc.drive.feedback_hz
+    for n in nodes:
+        for kind, hz in (
+            (FrameKind.ENCODER, fb),
+            (FrameKind.CURRENT, fb),
+            (FrameKind.STATUS, sc.drive.status_hz),
+        ):
+            lay = codec.layout(kind, n)
+            rates.append(FrameRate(lay.name, lay.frame_id, lay.dlc, hz))
+    return rates
+
+
+def _only_loopback() -> bool:
+    """True inside a network namespace with nothing but ``lo`` (with-netns)."""
+    net = Path("/sys/class/net")
+    try:
+        return {p.name for p in net.iterdir()} <= {"lo"}
+    except OSError:
+        return False
+
+
+def _list() -> None:
+    for name in scenario_names():
+        sc = load_scenario(name)
+        off = [e for e in EFFECT_DEFAULTS if e not in sc.effects]
+        print(f"{name}: {sc.description}")
+        print(f"  on:  {', '.join(sc.effects) or '-'}")
+        print(f"  off: {', '.join(off)}")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list:
+        _list()
+        return 0
+    try:
+        sc = build_scenario(args)
+    except (ValueError, FileNotFoundError, TypeError) as e:
+        print(f"firmware-py emulate: {e}", file=sys.stderr)
+        return 2
+    nodes = (
+        [int(x) for x in args.nodes.split(",")] if args.nodes else list(range(1, args.joints + 1))
+    )
+    if args.interface == "udp_multicast" and not _only_loopback():
+        print(
+            "firmware-py emulate: udp_multicast would reach the local network; "
+            "run it inside /work/shared/tools/with-netns",
+            file=sys.stderr,
+        )
+        return 2
+    report = plan_load(_load_rates(sc, nodes), args.bitrate)
+    try:
+        warnings = check_load(report)
+    except BusOverloadError as e:
+        print(f"firmware-py emulate: {e}", file=sys.stderr)
+        return 2
+    for w in warnings or [report.summary()]:
+        print(w, file=sys.stderr)
+    kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel}
+    if args.bitrate:
+        kwargs["bitrate"] = args.bitrate
+    try:
+        bus = can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError) as e:
+        print(
+            f"firmware-py emulate: cannot open {args.interface} {args.channel}: {e}",
+            file=sys.stderr,
+        )
+        return 1
+    stop = threading.Event()
+
+    def _stop(_sig: int, _frm: object) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        node = EmulatorNode(bus, sc, nodes=nodes, seed=args.seed)
+        print(
+            f"emulating {sc.name} on nodes {nodes} over {args.interface} {args.channel}; "
+            f"effects: {', '.join(sc.effects)}; Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+        timing = node.run_realtime(stop, duration=args.seconds)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        bus.shutdown()
+    summary = {"scenario": sc.name, "sim_time_s": node.time, **timing, "joints": node.summary()}
+    summary["bus"] = node.counters
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"stopped after {node.time:.2f} s simulated ({timing['skipped_s']:.3f} s skipped); "
+            f"frames sent {node.counters['sent']}, received {node.counters['received']}",
+            file=sys.stderr,
+        )
+        for j in summary["joints"]:
+            print(
+                f"  node {j['node']}: {j['state']:<8} q={j['q']:+.4f} rad "
+                f"accepted={j['accepted']} refused={j['refused']} crc={j['crc_errors']} "
+                f"counter={j['counter_errors']} frame={j['frame_errors']}",
+                file=sys.stderr,
+            )
+    return 0
