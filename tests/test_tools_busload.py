@@ -127,7 +127,7 @@ def test_live_measure_on_a_virtual_bus() -> None:
     def run() -> None:
         with redirect_stdout(out):
             rc.append(
-                fw_busload.main(["measure", "-i", "virtual", chan, "--duration", "3", "--json"])
+                fw_busload.main(["measure", "-i", "virtual", chan, "--duration", "1.5", "--json"])
             )
 
     tx = can.Bus(interface="virtual", channel=chan)

@@ -1,0 +1,427 @@
+"""fw-monitor: a live table of the joints on the bus, one row per joint, refreshed at 10 Hz.
+
+It only listens (it never sends), so it runs beside the daemon as a separate process without
+slowing it. Per joint: position, velocity, measured and commanded current (commanded from the
+Setpoint frames on the bus), the model's residual if --model is given, drive state and fault,
+frame rates per message type, CRC and counter errors (as the drive reports them in Status, and
+as the monitor sees them itself), and the watchdog margin: how long until the drive's setpoint
+watchdog would fire if no further setpoint came. Changed values are highlighted, as cansniffer
+highlights changed bytes. --once and --json print one snapshot for scripts.
+"""
+
+from __future__ import annotations
+
+if __package__ in (None, ""):  # run from a checkout as `python tools/fw_monitor.py`
+    import sys, pathlib, importlib  # noqa: E401, I001
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+    sys.modules.setdefault("firmware_py_tools", importlib.import_module("tools"))
+
+import json
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from firmware_py_tools._common import (
+    Frame,
+    ToolParser,
+    add_source_arguments,
+    check_file,
+    fail,
+    file_frames,
+    live_frames,
+    open_bus,
+)
+
+from firmware_py.protocol.busload import DEFAULT_BITRATE, frame_bits_exact
+from firmware_py.protocol.candump import (
+    FLAG_BAD_CRC,
+    FLAG_STALE_COUNTER,
+    FLAG_UNKNOWN_ID,
+    FrameAnnotator,
+)
+from firmware_py.protocol.codec import Codec, FrameKind, default_codec
+
+EPILOG = """\
+examples:
+  fw-monitor vcan0                              # live table at 10 Hz (Ctrl-C to quit)
+  fw-monitor -i virtual firmware_py             # the daemon's embedded virtual bus
+  fw-monitor vcan0 --model model.toml           # with the model's residual per joint
+  fw-monitor vcan0 --once --duration 2          # one text snapshot after 2 s, for scripts
+  fw-monitor --file capture.blf --json          # a snapshot of the end of a capture, as JSON
+
+columns: q [rad], qd [rad/s], I meas / I cmd / resid [A], T [degC], Hz setpoint/encoder/
+current/status, crc and cnt errors as drive/seen, wd: watchdog margin [ms] (negative: the
+drive's watchdog has fired)
+"""
+
+WINDOW_NS = 1_000_000_000  # rates and bus load over the last second
+KINDS = (FrameKind.SETPOINT, FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.STATUS)
+HIGHLIGHT, RESET = "\x1b[1;31m", "\x1b[0m"
+
+
+@dataclass
+class JointView:
+    """What the bus says about one joint."""
+
+    node: int
+    q: float | None = None
+    qd: float | None = None
+    current: float | None = None
+    current_cmd: float | None = None
+    temperature: float | None = None
+    bus_voltage: float | None = None
+    state: str | None = None
+    fault: str | None = None
+    drive_crc_errors: int = 0
+    drive_counter_errors: int = 0
+    drive_frame_errors: int = 0
+    seen_crc_errors: int = 0
+    seen_counter_errors: int = 0
+    last_setpoint_ns: int | None = None
+    qd_prev: tuple[int, float] | None = None
+    qdd: float = 0.0
+    times: dict[FrameKind, deque[int]] = field(default_factory=lambda: {k: deque() for k in KINDS})
+
+
+class Monitor:
+    """Folds frames into per-joint views; ``snapshot`` turns them into plain data."""
+
+    def __init__(
+        self,
+        codec: Codec,
+        watchdog_ms: float = 20.0,
+        bitrate: int = DEFAULT_BITRATE,
+        models: dict[int, Any] | None = None,
+    ) -> None:
+        self.codec = codec
+        self.annotator = FrameAnnotator(codec)
+        self.watchdog_ms = watchdog_ms
+        self.bitrate = bitrate
+        self.models = models
+        self.joints: dict[int, JointView] = {}
+        self.bits: deque[tuple[int, float]] = deque()
+        self._bit_stats: dict[tuple[int, bool], tuple[int, float]] = {}
+        self._bit_dlc: dict[tuple[int, bool], int] = {}
+        self.kind_times: dict[str, deque[int]] = {}
+        self.frames = 0
+        self.unknown = 0
+        self.last_ns: int | None = None
+
+    def _frame_bits(self, m: Any) -> float:
+        """Exact stuffing for every 16th frame of an ID, the ID's running mean in between: the
+        exact count costs ~30 us a frame, and the monitor must stay light beside the daemon."""
+        key = (m.arbitration_id, m.is_extended_id)
+        n, mean = self._bit_stats.get(key, (0, 0.0))
+        if n % 16 == 0 or len(m.data) != self._bit_dlc.get(key):
+            exact = frame_bits_exact(
+                m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame
+            )
+            k = n // 16 + 1 if len(m.data) == self._bit_dlc.get(key) else 1
+            mean = mean + (exact - mean) / k if k > 1 else float(exact)
+            self._bit_dlc[key] = len(m.data)
+        self._bit_stats[key] = (n + 1, mean)
+        return mean
+
+    def joint(self, node: int) -> JointView:
+        if node not in self.joints:
+            self.joints[node] = JointView(node)
+        return self.joints[node]
+
+    def add(self, fr: Frame) -> None:
+        m, ts = fr.msg, fr.ts_ns
+        self.frames += 1
+        self.last_ns = ts if self.last_ns is None else max(self.last_ns, ts)
+        self.bits.append((ts, self._frame_bits(m)))
+        a = self.annotator.annotate(m)
+        if FLAG_UNKNOWN_ID in a.flags or a.kind is None:
+            self.unknown += 1
+            self.kind_times.setdefault("unknown", deque()).append(ts)
+            return
+        self.kind_times.setdefault(a.kind.value, deque()).append(ts)
+        if not a.joint:
+            return
+        j = self.joint(a.joint)
+        if a.kind in j.times:
+            j.times[a.kind].append(ts)
+        if FLAG_BAD_CRC in a.flags:
+            j.seen_crc_errors += 1
+        if FLAG_STALE_COUNTER in a.flags:
+            j.seen_counter_errors += 1
+        if a.flags and a.flags != (FLAG_STALE_COUNTER,):
+            return  # values of a refused frame are not the joint's state
+        v = a.values()
+        labels = {s.name: s.label for s in a.signals}
+        if a.kind is FrameKind.SETPOINT:
+            j.current_cmd = v["current"] if labels.get("mode") != "disable" else 0.0
+            j.last_setpoint_ns = ts
+        elif a.kind is FrameKind.ENCODER:
+            j.q, j.qd = v["position"], v["velocity"]
+            if j.qd_prev is not None and ts > j.qd_prev[0]:
+                raw = (j.qd - j.qd_prev[1]) / ((ts - j.qd_prev[0]) / 1e9)
+                j.qdd += 0.1 * (raw - j.qdd)  # smoothed: a finite difference is noisy
+            j.qd_prev = (ts, j.qd)
+        elif a.kind is FrameKind.CURRENT:
+            j.current, j.bus_voltage = v["current"], v["bus_voltage"]
+            j.temperature = v["temperature"]
+        elif a.kind is FrameKind.STATUS:
+            j.state, j.fault = labels.get("state"), labels.get("fault_code")
+            j.drive_crc_errors = int(v["crc_errors"])
+            j.drive_counter_errors = int(v["counter_errors"])
+            j.drive_frame_errors = int(v["frame_errors"])
+
+    def _trim(self, now: int) -> None:
+        edge = now - WINDOW_NS
+        for dq in (
+            *(t for j in self.joints.values() for t in j.times.values()),
+            *self.kind_times.values(),
+        ):
+            while dq and dq[0] <= edge:
+                dq.popleft()
+        while self.bits and self.bits[0][0] <= edge:
+            self.bits.popleft()
+
+    def residual(self, j: JointView) -> float | None:
+        model = (self.models or {}).get(j.node)
+        if model is None or None in (j.q, j.qd, j.current):
+            return None
+        state = {
+            "q": np.array([j.q]),
+            "qd": np.array([j.qd]),
+            "qdd": np.array([j.qdd]),
+            "temp": np.array([j.temperature if j.temperature is not None else 25.0]),
+            "i_cmd": np.array([j.current_cmd if j.current_cmd is not None else j.current]),
+        }
+        return float(j.current - model.predict(state)[0])  # type: ignore[operator]
+
+    def snapshot(self, now_ns: int | None = None, window_ns: int | None = None) -> dict[str, Any]:
+        """Plain data for --json and for the table. Rates are per second over the last second
+        (or over ``window_ns`` when the capture is shorter)."""
+        now = now_ns if now_ns is not None else (self.last_ns or time.time_ns())
+        self._trim(now)
+        span = min(WINDOW_NS, window_ns) if window_ns else WINDOW_NS
+        per_s = 1e9 / span
+        bits = sum(b for _, b in self.bits)
+        joints = []
+        for node in sorted(self.joints):
+            j = self.joints[node]
+            margin = None
+            if j.last_setpoint_ns is not None:
+                margin = self.watchdog_ms - (now - j.last_setpoint_ns) / 1e6
+            joints.append(
+                {
+                    "node": node,
+                    "q": j.q,
+                    "qd": j.qd,
+                    "current": j.current,
+                    "current_cmd": j.current_cmd,
+                    "residual": self.residual(j),
+                    "temperature": j.temperature,
+                    "state": j.state,
+                    "fault": j.fault,
+                    "rates": {k.value: len(j.times[k]) * per_s for k in KINDS},
+                    "crc_errors": {"drive": j.drive_crc_errors, "seen": j.seen_crc_errors},
+                    "counter_errors": {
+                        "drive": j.drive_counter_errors,
+                        "seen": j.seen_counter_errors,
+                    },
+                    "frame_errors": j.drive_frame_errors,
+                    "watchdog_margin_ms": margin,
+                }
+            )
+        return {
+            "time": now / 1e9,
+            "bus": {
+                "load": bits * per_s / self.bitrate,
+                "bitrate": self.bitrate,
+                "frames_per_s": len(self.bits) * per_s,
+                "rates": {k: len(v) * per_s for k, v in sorted(self.kind_times.items())},
+                "frames": self.frames,
+                "unknown_frames": self.unknown,
+            },
+            "watchdog_ms": self.watchdog_ms,
+            "model": self.models is not None,
+            "joints": joints,
+        }
+
+
+# --- the table ----------------------------------------------------------------------------------
+COLUMNS = (
+    ("joint", 5),
+    ("state", 8),
+    ("fault", 13),
+    ("q", 9),
+    ("qd", 8),
+    ("I meas", 7),
+    ("I cmd", 7),
+    ("resid", 7),
+    ("T", 6),
+    ("Hz sp/enc/cur/st", 21),
+    ("crc", 7),
+    ("cnt", 7),
+    ("wd ms", 6),
+)
+
+
+def _num(v: float | None, fmt: str) -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def row_cells(j: dict[str, Any], with_model: bool) -> list[str]:
+    r = j["rates"]
+    hz = "/".join(f"{r[k.value]:.0f}" for k in KINDS)
+    cells = [
+        f"J{j['node']}",
+        j["state"] or "?",
+        j["fault"] or "?",
+        _num(j["q"], "+.4f"),
+        _num(j["qd"], "+.3f"),
+        _num(j["current"], "+.3f"),
+        _num(j["current_cmd"], "+.3f"),
+        _num(j["residual"], "+.3f") if with_model else "",
+        _num(j["temperature"], ".1f"),
+        hz,
+        f"{j['crc_errors']['drive']}/{j['crc_errors']['seen']}",
+        f"{j['counter_errors']['drive']}/{j['counter_errors']['seen']}",
+        _num(j["watchdog_margin_ms"], "+.1f"),
+    ]
+    return cells
+
+
+def render(
+    snap: dict[str, Any],
+    previous: dict[int, list[str]] | None,
+    channel: str,
+    color: bool,
+    note: str = "",
+) -> tuple[str, dict[int, list[str]]]:
+    """The table as text, and its cells (to highlight what changes at the next refresh)."""
+    b = snap["bus"]
+    rates = " ".join(f"{k} {v:.0f}/s" for k, v in b["rates"].items())
+    head = [
+        f"fw-monitor {channel}  bus load {100 * b['load']:.1f}% of {b['bitrate'] / 1e6:g} Mbit/s"
+        f"  {b['frames_per_s']:.0f} frames/s  watchdog {snap['watchdog_ms']:g} ms",
+        f"frames/s by type: {rates or '-'}",
+    ]
+    if note:
+        head.append(note)
+    cols = [c for c in COLUMNS if snap["model"] or c[0] != "resid"]
+    lines = [*head, "  ".join(f"{n:>{w}}" for n, w in cols)]
+    cells_now: dict[int, list[str]] = {}
+    for j in snap["joints"]:
+        cells = row_cells(j, snap["model"])
+        if not snap["model"]:
+            del cells[7]
+        cells_now[j["node"]] = cells
+        before = (previous or {}).get(j["node"])
+        out = []
+        for i, ((_, w), text) in enumerate(zip(cols, cells, strict=True)):
+            padded = f"{text:>{w}}"
+            if color and before is not None and before[i] != text:
+                padded = HIGHLIGHT + padded + RESET
+            out.append(padded)
+        lines.append("  ".join(out))
+    if not snap["joints"]:
+        lines.append("(no joint frames yet)")
+    return "\n".join(lines), cells_now
+
+
+# --- command line -------------------------------------------------------------------------------
+def load_models(path: Path) -> tuple[dict[int, Any] | None, str]:
+    """The joints' models from a model file, or None and why not."""
+    try:
+        from firmware_py.model import ModelFile, ModelFileError
+    except ImportError as e:
+        return None, f"model: not available in this build ({e}); residual column left out"
+    try:
+        return dict(ModelFile.load(path).joints), ""
+    except ModelFileError as e:
+        return None, f"model: {e}; residual column left out"
+
+
+def main(
+    argv: list[str] | None = None, out: TextIO | None = None, stop: threading.Event | None = None
+) -> int:
+    p = ToolParser(prog="fw-monitor", description=__doc__, epilog=EPILOG)
+    add_source_arguments(p, "CAN channel, e.g. vcan0")
+    p.add_argument("--model", type=Path, help="model file: adds each joint's residual [A]")
+    p.add_argument("--watchdog-ms", type=float, default=20.0, help="drive watchdog (default 20)")
+    p.add_argument("--bitrate", type=int, default=DEFAULT_BITRATE, help="for the bus load")
+    p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    p.add_argument("--json", action="store_true", help="print one JSON snapshot and exit")
+    p.add_argument(
+        "--duration", type=float, default=1.0, help="--once/--json: listen this long [s]"
+    )
+    p.add_argument("--no-color", action="store_true", help="no highlighting")
+    a = p.parse_args(argv)
+    out = out or sys.stdout
+    if (a.file is None) == (a.channel is None):
+        p.error("give a live CAN channel (e.g. vcan0) or --file CAPTURE (one of them)")
+    if a.watchdog_ms <= 0 or a.bitrate <= 0 or a.duration <= 0:
+        p.error("--watchdog-ms, --bitrate and --duration must be positive")
+    if a.file is not None:
+        check_file(p, a.file)
+    try:
+        codec = Codec(a.dbc) if a.dbc else default_codec()
+    except Exception as e:
+        return fail(p.prog, f"{a.dbc}: cannot load DBC: {e}")
+    models, note = load_models(a.model) if a.model else (None, "")
+    if note:
+        print(f"fw-monitor: {note}", file=sys.stderr)
+    mon = Monitor(codec, a.watchdog_ms, a.bitrate, models)
+    snapshot_only = a.once or a.json or a.file is not None
+    if a.file is not None:
+        first: int | None = None
+        for fr in file_frames(a.file):
+            first = fr.ts_ns if first is None else first
+            mon.add(fr)
+        window = (mon.last_ns - first) if (first is not None and mon.last_ns) else None
+        snap = mon.snapshot(window_ns=window or None)
+        _print_snapshot(snap, a, out, a.file.name, note)
+        return 0
+    try:
+        bus = open_bus(a.interface, a.channel)
+    except Exception as e:
+        return fail(p.prog, f"{a.interface} {a.channel}: {e}")
+    color = out.isatty() and not a.no_color
+    previous: dict[int, list[str]] | None = None
+    started = time.time_ns()
+    next_draw = time.monotonic() + 0.1
+    try:
+        duration = a.duration if snapshot_only else None
+        for fr in live_frames(bus, a.channel, duration_s=duration, stop=stop, poll_s=0.02):
+            if fr is not None:
+                mon.add(fr)
+            if snapshot_only or time.monotonic() < next_draw:
+                continue
+            next_draw += 0.1
+            now = time.time_ns()
+            text, previous = render(
+                mon.snapshot(now, now - started), previous, a.channel, color, note
+            )
+            out.write("\x1b[H\x1b[2J" + text + "\n" if color else text + "\n\n")
+            out.flush()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.shutdown()
+    if snapshot_only:
+        now = time.time_ns()
+        _print_snapshot(mon.snapshot(now, now - started), a, out, a.channel, note)
+    return 0
+
+
+def _print_snapshot(snap: dict[str, Any], a: Any, out: TextIO, name: str, note: str) -> None:
+    if a.json:
+        out.write(json.dumps(snap) + "\n")
+    else:
+        out.write(render(snap, None, name, False, note)[0] + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
