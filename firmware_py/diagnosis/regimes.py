@@ -2,7 +2,11 @@
 
 Each regime axis is cut into bins (speed log-spaced near zero, where friction changes fastest;
 position, temperature and acceleration in equal-count bins; direction; lifting or lowering against
-gravity). A bin with too few samples is not reported: its RMS would be noise.
+gravity). Speed and acceleration are also cut into tails (|qd| above or below each edge), since
+a failure usually owns a whole end of the range. Regimes are ranked as a regression tree picks a
+split of the squared error: (RMS² − RMS_elsewhere²)·n_in·n_out / n, the split that best
+separates large errors from small, so neither a tiny bin nor "almost everything" wins.
+A bin with too few samples is not reported.
 """
 
 from __future__ import annotations
@@ -29,6 +33,16 @@ class Regime:
     rms: float
     rms_elsewhere: float
     count: int
+    total: int
+
+    @property
+    def excess(self) -> float:
+        return (
+            (self.rms**2 - self.rms_elsewhere**2)
+            * self.count
+            * (self.total - self.count)
+            / self.total
+        )
 
     def sentence(self) -> str:
         return (
@@ -43,6 +57,7 @@ class Regime:
             "rms": self.rms,
             "rms_elsewhere": self.rms_elsewhere,
             "count": self.count,
+            "excess_A2": self.excess,
         }
 
 
@@ -70,7 +85,7 @@ def _speed_label(lo: float, hi: float) -> str:
 def regimes(
     state: Mapping[str, np.ndarray], residual: np.ndarray, ig: np.ndarray | None = None
 ) -> list[Regime]:
-    """Every reportable bin of every axis, worst RMS first."""
+    """Every reportable regime of every axis, the most excess error first."""
     r2 = np.asarray(residual, float) ** 2
     n = len(r2)
     need = max(MIN_COUNT, int(MIN_SHARE * n))
@@ -79,7 +94,7 @@ def regimes(
     def add(axis: str, label: str, lo: float, hi: float, mask: np.ndarray) -> None:
         c = int(mask.sum())
         if c >= need and n - c >= need:
-            out.append(Regime(axis, label, lo, hi, _rms(r2, mask), _rms(r2, ~mask), c))
+            out.append(Regime(axis, label, lo, hi, _rms(r2, mask), _rms(r2, ~mask), c, n))
 
     qd = np.asarray(state["qd"], float)
     speed = np.abs(qd)
@@ -87,6 +102,9 @@ def regimes(
     b = _bins_from_edges(speed, edges)
     for k in range(len(edges) - 1):
         add("|qd|", _speed_label(edges[k], edges[k + 1]), edges[k], edges[k + 1], b == k)
+    for e in edges[1:-1]:
+        add("|qd|", _speed_label(0.0, e), 0.0, e, speed < e)
+        add("|qd|", _speed_label(e, 1e9), e, math.inf, speed >= e)
 
     def quantile_axis(axis: str, x: np.ndarray, unit: str, fmt: str) -> None:
         if np.ptp(x) <= 0:
@@ -115,7 +133,7 @@ def regimes(
         quantile_axis(
             "|qdd|", np.abs(np.asarray(state["qdd"], float)), "rad/s²", "{lo} ≤ |qdd| < {hi} {unit}"
         )
-    out.sort(key=lambda g: -g.rms)
+    out.sort(key=lambda g: -g.excess)
     return out
 
 
@@ -124,4 +142,4 @@ def worst_per_axis(found: list[Regime]) -> list[Regime]:
     seen: dict[str, Regime] = {}
     for g in found:
         seen.setdefault(g.axis, g)
-    return sorted(seen.values(), key=lambda g: -g.rms / max(g.rms_elsewhere, 1e-12))
+    return sorted(seen.values(), key=lambda g: -g.excess)
