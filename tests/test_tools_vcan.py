@@ -6,6 +6,7 @@ Runs inside ../shared/tools/with-vcan (the guest has vcan0); skipped elsewhere.
 
 from __future__ import annotations
 
+import json
 import shutil
 import socket
 import subprocess
@@ -148,3 +149,45 @@ def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
         joint, decoded = meaning.split(" ", 1)
         assert decoded == ref_meaning
         assert ref_meaning.split("(")[0].endswith("_" + joint)
+
+
+def test_fw_monitor_beside_live_socketcan_traffic() -> None:
+    """fw-monitor as its own process on vcan0 while the controller and the emulator talk."""
+    _vcan0_or_skip()
+    from firmware_py.emulator import EmulatorNode, load_scenario
+
+    monitor = subprocess.Popen(
+        [sys.executable, str(ROOT / "tools" / "fw_monitor.py"), "vcan0", "--json"]
+        + ["--duration", "3"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    codec = default_codec()
+    ctrl = can.Bus(interface="socketcan", channel="vcan0")
+    emu_bus = can.Bus(interface="socketcan", channel="vcan0")
+    emu = EmulatorNode(emu_bus, load_scenario("basic"), nodes=[1, 2])
+    k = 0
+    try:
+        deadline = time.monotonic() + 120
+        while monitor.poll() is None:  # traffic until the monitor has taken its snapshot
+            assert time.monotonic() < deadline
+            for node in (1, 2):
+                ctrl.send(codec.setpoint(node, 0.25 * node, 1, k))
+            emu.step(0.001)
+            k += 1
+            time.sleep(0.004)
+    finally:
+        ctrl.shutdown()
+        emu_bus.shutdown()
+    out, _ = monitor.communicate(timeout=60)
+    assert monitor.returncode == 0
+    snap = json.loads(out)
+    joints = {j["node"]: j for j in snap["joints"]}
+    assert sorted(joints) == [1, 2]
+    for node, j in joints.items():
+        assert j["state"] == "enabled" and j["fault"] == "none"
+        assert j["current_cmd"] == 0.25 * node
+        assert j["rates"]["Setpoint"] > 0 and j["rates"]["Encoder"] > 0
+        assert j["crc_errors"] == {"drive": 0, "seen": 0}
+        assert j["counter_errors"] == {"drive": 0, "seen": 0}
+    assert snap["bus"]["unknown_frames"] == 0 and snap["bus"]["load"] > 0
