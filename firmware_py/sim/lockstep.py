@@ -8,6 +8,9 @@ thread, as the demo does. Both return a ``SimResult`` with one sample per daemon
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import threading
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -41,6 +44,8 @@ TRACE_FIELDS = (
     "hand_torque",  # the person's torque at the link [N·m]
     "state",  # drive state (DriveState value)
 )
+
+SWITCH_INTERVAL_S = 0.0002  # GIL hand-over in run_threaded (Python's default is 5 ms)
 
 OnCycle = Callable[[int, float, ControlLoop, EmulatorNode], bool | None]
 Hand = HandScript | Mapping[int, HandScript] | None
@@ -266,7 +271,14 @@ def run_threaded(
     stop = threading.Event()
     emu = EmulatorNode(bus_emu, scenario, nodes=list(nodes), seed=seed)
     _apply_hand(emu, nodes, hand)
-    thread = threading.Thread(target=emu.run_realtime, args=(stop,), name="emulator", daemon=True)
+
+    def emulate() -> None:
+        if rt:  # the emulator stands in for hardware: it must not starve either
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(70))
+        emu.run_realtime(stop)
+
+    thread = threading.Thread(target=emulate, name="emulator", daemon=True)
     loop = ControlLoop(bus_ctl, cfg, source, recorder=rec)
     sampler = _Sampler(nodes)
     runner = Runner(
@@ -285,10 +297,13 @@ def run_threaded(
         k += 1
 
     runner.between_cycles.append(after_cycle)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)  # two busy threads: hand the GIL over often
     thread.start()
     try:
         runner.run()
     finally:
+        sys.setswitchinterval(switch)
         stop.set()
         thread.join(timeout=5)
         if rec is not None:

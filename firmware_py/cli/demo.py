@@ -1,0 +1,205 @@
+"""Hand-guiding demo on the teo_shoulder joint: emulator and daemon, no hardware needed.
+
+A scripted hand drags the joint from hanging to horizontal and back, once with compensation
+off and once with it on (zfzg by default); a results table and a plot in the manner of seed
+000's Fig. 14 (current with and without compensation, and position, against time) follow. It
+then runs the acceptance experiments in lock-step simulated time (exact and repeatable) and
+prints their figures.
+
+With no arguments both sides run in this process, in threads, on python-can's virtual bus, in
+real time at 500 Hz (two threads share one interpreter lock; if the emulator thread still falls
+behind and the daemon trips on stale feedback, that run is repeated in lock-step and labelled).
+With --interface socketcan --channel vcan0 the emulator runs as its own process
+(`firmware-py emulate`) and the daemon in this one, at 250 Hz by default.
+
+Examples:
+  firmware-py demo
+  firmware-py demo --json                 # the acceptance figures only, as one JSON object
+  firmware-py demo --mode lfzg --xi 0.5 --plot /tmp/demo.png
+  firmware-py demo --interface socketcan --channel vcan0     # inside with-vcan
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from firmware_py.control import CompensationController, ControlLoop, JointLimits, make_config
+from firmware_py.control.bus import BusOpenError, open_bus
+from firmware_py.control.runner import Runner, RunOptions
+from firmware_py.model import Mode
+from firmware_py.protocol import EStopReason
+from firmware_py.sim import run_lockstep, run_threaded
+from firmware_py.sim.experiments import acceptance_figures, acceptance_setup
+from firmware_py.sim.session import RunTrace, plot_session, session_hand, session_to_dicts
+
+THREADED_RATE_HZ = 500.0  # two Python threads share one GIL: 1 kHz is marginal on a busy machine
+CRITERIA = {
+    "hold_drift_deg": ("<", 0.5, "drift over 2 s after release, gravity and lfzg [°]"),
+    "off_fall_deg": (">", 30.0, "fall after release in off mode [°]"),
+    "glide_variation": ("<", 0.15, "zfzg speed change over 2 s after a 20 °/s push"),
+    "lfzg_final_speed_dps": ("<", 0.5, "lfzg ξ=0.5 speed 2 s after the push [°/s]"),
+    "effort_ratio": ("<", 0.10, "peak hand torque, zfzg / off, 10 °/s drag"),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print only the acceptance figures (JSON)")
+    p.add_argument("--mode", default="zfzg", choices=[m.value for m in Mode if m is not Mode.OFF])
+    p.add_argument("--xi", type=float, default=0.5, help="friction share in lfzg (0.5)")
+    p.add_argument("--interface", default="virtual", help="virtual (one process) or socketcan")
+    p.add_argument("--channel", default=None, help="bus channel (vcan0 for socketcan)")
+    p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 250 on vcan)")
+    p.add_argument("--plot", type=Path, default=Path("demo-results/demo_teo_shoulder.png"))
+    p.add_argument("--lockstep", action="store_true", help="run the session in simulated time")
+    p.add_argument("--no-figures", action="store_true", help="skip the acceptance experiments")
+    p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO and mlockall")
+
+
+def _figures_table(fig: dict[str, float]) -> str:
+    lines = [f"{'figure':<22} {'value':>9}  {'target':>8}  ok   meaning"]
+    for k, v in fig.items():
+        op, lim, what = CRITERIA[k]
+        ok = v < lim if op == "<" else v > lim
+        lines.append(f"{k:<22} {v:9.4f}  {op} {lim:<6g}  {'yes' if ok else 'NO ':<4} {what}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.json:
+        print("acceptance figures in lock-step simulated time", file=sys.stderr)
+        print(json.dumps(acceptance_figures()))
+        return 0
+    sc, model = acceptance_setup()
+    kt_link = sc.joint.kt_Nm_A * sc.joint.gear_ratio
+    hand = session_hand()
+    seconds = hand.end + 0.5
+    mode = Mode(args.mode)
+    print(f"demo: {sc.name} with effects {', '.join(sc.effects)}, the true model")
+    print(
+        f"session: drag 0° → 90° → 0° by a virtual hand, {seconds:.1f} s per run; off, then {mode}"
+    )
+    try:
+        if args.interface == "virtual":
+            runs, clock = _in_process(sc, model, hand, seconds, mode, args)
+        else:
+            runs, clock = _two_process(sc, model, hand, seconds, mode, args)
+    except (BusOpenError, RuntimeError) as e:
+        print(f"firmware-py demo: {e}", file=sys.stderr)
+        return 1
+    print(f"\nsession results ({clock}):")
+    keys = ["peak_hand_Nm", "rms_hand_Nm", "peak_current_A", "max_angle_deg", "final_angle_deg"]
+    print(f"{'run':<18}" + "".join(f"{k:>17}" for k in keys))
+    for r in runs.values():
+        st = r.stats(kt_link)
+        print(f"{r.label:<18}" + "".join(f"{st.get(k, float('nan')):17.3f}" for k in keys))
+    path = plot_session(
+        runs, args.plot, kt_link, f"{sc.name}: hand-guiding with and without compensation ({clock})"
+    )
+    print(f"plot: {path.resolve()}")
+    if not args.no_figures:
+        print("\nacceptance figures (lock-step simulated time, true model):")
+        print(_figures_table(acceptance_figures((sc, model))))
+    return 0
+
+
+def _in_process(sc, model, hand, seconds, mode, args) -> tuple[dict[str, RunTrace], str]:  # noqa: ANN001
+    rate = args.rate or THREADED_RATE_HZ
+    sc = sc.replace_drive(feedback_hz=rate)
+    cfg = make_config((1,), rate_hz=rate, limits=JointLimits(velocity=3.0))
+    runs: dict[str, RunTrace] = {}
+    clocks = set()
+    for key, m in (("off", Mode.OFF), ("on", mode)):
+        ctl = CompensationController({1: model}, m, args.xi, rate_hz=rate)
+        res = None
+        if not args.lockstep:
+            res = run_threaded(sc, ctl, seconds=seconds, config=cfg, hand=hand, rt=not args.no_rt)
+            lat = res.loop.lateness.summary()
+            print(
+                f"  {m.value}: real time at {rate:g} Hz, lateness p50 {lat['p50_us']:.0f} µs, "
+                f"p99 {lat['p99_us']:.0f} µs, overruns {res.loop.overruns}; {res.extra['rt']}"
+            )
+            trip = res.loop.safety.latched
+            if trip is not None:
+                print(f"  {m.value}: {trip.reason.name} at cycle {trip.cycle}: {trip.detail}")
+                if trip.reason is EStopReason.FEEDBACK_LOSS:
+                    print(
+                        "  the emulator thread fell behind (one GIL, a loaded machine): "
+                        "this run is repeated in lock-step simulated time"
+                    )
+                    res = None
+        if res is None:
+            ctl = CompensationController({1: model}, m, args.xi, rate_hz=rate)
+            res = run_lockstep(sc, ctl, seconds=seconds, config=cfg, hand=hand)
+        clocks.add(res.clock)
+        j = res.joint(1)
+        label = (
+            "off" if m is Mode.OFF else (f"{m.value} ξ={args.xi}" if m is Mode.LFZG else m.value)
+        )
+        runs[key] = RunTrace(f"{label} ({res.clock})", res.t, j.q, j.i_meas, j.hand_torque)
+    return runs, " and ".join(sorted(clocks)) + ", one process, virtual bus"
+
+
+def _two_process(sc, model, hand, seconds, mode, args) -> tuple[dict[str, RunTrace], str]:  # noqa: ANN001
+    rate = args.rate or 250.0
+    channel = args.channel or "vcan0"
+    data = tomllib.loads(Path(sc.source).read_text())
+    for name, spec in data.get("effects", {}).items():
+        spec["enabled"] = name in sc.effects
+    data["hand"] = session_to_dicts(hand)
+    data.setdefault("drive", {})["feedback_hz"] = rate
+    runs: dict[str, RunTrace] = {}
+    with tempfile.TemporaryDirectory(prefix="fwpy-demo-") as tmp:
+        scen = Path(tmp) / "demo_scenario.toml"
+        scen.write_text(tomli_w.dumps(data))
+        for key, m in (("off", Mode.OFF), ("on", mode)):
+            runs[key] = _one_two_process_run(
+                scen, model, m, args.xi, rate, args.interface, channel, seconds
+            )
+    return runs, f"real time, two processes on {args.interface}:{channel} at {rate:g} Hz"
+
+
+def _one_two_process_run(scen, model, mode, xi, rate, interface, channel, seconds) -> RunTrace:  # noqa: ANN001
+    cmd = [sys.executable, "-m", "firmware_py.cli.main", "emulate", "--interface", interface]
+    cmd += ["--channel", channel, "--scenario", str(scen), "--seconds", f"{seconds + 2:g}"]
+    emu = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        assert emu.stderr is not None
+        for line in emu.stderr:  # wait until it is on the bus
+            if line.startswith("emulating"):
+                break
+        else:
+            raise RuntimeError(f"the emulator did not start (exit {emu.wait()})")
+        bus = open_bus(interface, channel)
+        cfg = make_config((1,), rate_hz=rate, limits=JointLimits(velocity=3.0))
+        loop = ControlLoop(bus, cfg, CompensationController({1: model}, mode, xi, rate_hz=rate))
+        runner = Runner(loop, RunOptions(rate_hz=rate, duration_s=seconds), say=lambda s: None)
+        t, q, cur = [], [], []
+        t0 = time.monotonic()
+
+        def sample() -> None:
+            fb = loop.table.joints[1]
+            t.append(time.monotonic() - t0)
+            q.append(fb.q)
+            cur.append(fb.current)
+
+        runner.between_cycles.append(sample)
+        try:
+            runner.run()
+        finally:
+            bus.shutdown()
+    finally:
+        emu.terminate()
+        emu.wait(timeout=10)
+    label = "off" if mode is Mode.OFF else mode.value
+    qa = np.nan_to_num(np.asarray(q, float))
+    return RunTrace(label, np.asarray(t), qa, np.nan_to_num(np.asarray(cur, float)), None)
