@@ -87,9 +87,7 @@ def drag_to_horizontal(duration_s: float = 4.5, release: bool = True) -> HandScr
     )
 
 
-def hold(
-    mode: Mode | str = Mode.GRAVITY, xi: float = 0.5, setup: tuple | None = None
-) -> Outcome:
+def hold(mode: Mode | str = Mode.GRAVITY, xi: float = 0.5, setup: tuple | None = None) -> Outcome:
     """Drag to horizontal and release: the largest |Δq| [°] over the next 2 s (a fall in off)."""
     sc, model = setup or acceptance_setup()
     hand = drag_to_horizontal()
