@@ -11,7 +11,7 @@ import random
 import can
 import pytest
 
-from firmware_py.emulator import Rig, load_scenario
+from firmware_py.emulator import HandScript, Rig, SpringDrag, load_scenario
 from firmware_py.protocol import (
     DriveCommand,
     DriveState,
@@ -280,3 +280,32 @@ def test_ten_thousand_random_frames_are_counted_and_nothing_breaks() -> None:
         # the frames of other nodes and of the drives' own kinds were never decoded as ours
         assert j.drive.state in (DriveState.ENABLED, DriveState.DISABLED)
         assert codec.decode(0x101, bytes(codec.setpoint(1, 1.0, 1, 0).data)).values["current"] == 1
+
+
+def test_overtemperature_faults_and_clears_only_once_cooled() -> None:
+    sc = load_scenario("teo_shoulder").only_effects()
+    sc = sc.replace_joint(heat_capacity_J_K=0.5, thermal_resistance_K_W=2.0, max_temperature_C=40.0)
+    with Rig(sc) as rig:
+        j = rig.node.joints[0]
+        # a stiff hand holds the link while 5 A heats the winding (steady rise 30 K, tau 1 s)
+        rig.node.set_hand(1, HandScript([SpringDrag(0.0, 1e-3, 0.0, 0.0, 1e5, 1e3)]))
+        for _ in range(3000):
+            rig.step(0.001, current=5.0)
+            if j.drive.state is DriveState.FAULT:
+                break
+        assert j.drive.state is DriveState.FAULT and j.drive.fault is FaultCode.OVERTEMPERATURE
+        assert j.brake_engaged and j.drive.bridge == 0
+        assert 40.0 < j.temperature < 40.5
+        rig.command(1, DriveCommand.CLEAR_FAULT)  # still hot: refused
+        rig.step(0.001)
+        assert j.drive.state is DriveState.FAULT
+        rig.run(0.2)
+        assert 35.0 < j.temperature < 40.0  # cooler, but not 5 K below the limit yet
+        rig.command(1, DriveCommand.CLEAR_FAULT)
+        rig.step(0.001)
+        assert j.drive.state is DriveState.FAULT
+        rig.run(0.8)
+        assert j.temperature < 35.0
+        rig.command(1, DriveCommand.CLEAR_FAULT)
+        rig.step(0.001)
+        assert j.drive.state is DriveState.DISABLED

@@ -14,7 +14,7 @@ States and how they are left (this is the contract the daemon relies on):
 - ESTOP: an EStop assert, from any state. Bridge off, brake on, latched: setpoints are refused
   and counted; ``clear_fault`` does not leave it, only an EStop clear does (to DISABLED).
 - FAULT: winding over-temperature. Bridge off, brake on; ``clear_fault`` returns to DISABLED once
-  the winding has cooled below its limit.
+  the winding has cooled 5 K below its limit (hysteresis, so it cannot chatter).
 
 Status reports the latched fault, or ``current_limit_active`` while an enabled drive is clamping
 its command (as moteus reports an active limit). Counters saturate at 65535 on the wire only.

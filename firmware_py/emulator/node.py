@@ -30,6 +30,7 @@ from firmware_py.protocol import (
 )
 
 _U16 = 65535
+COOL_MARGIN_K = 5.0  # an over-temperature fault clears only this far below the limit
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -291,7 +292,7 @@ class EmulatorNode:
                 j.drive.on_command(
                     int(v["command"]),
                     int(v["value"]),
-                    j.physics.temperature > j.physics.p.max_temperature_C,
+                    j.physics.temperature > j.physics.p.max_temperature_C - COOL_MARGIN_K,
                 )
             except (FrameError, ValueError, TypeError, KeyError):
                 j.drive.counters["frame_errors"] += 1
