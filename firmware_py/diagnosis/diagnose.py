@@ -333,11 +333,11 @@ def diagnose(
     for e in extras:
         cols_of.append(list(range(col, col + e.shape[1])))
         col += e.shape[1]
-    big = g0.extend(x0, np.hstack(extras), y, bounds) if extras else g0
-    everything = np.hstack([x0, *extras]) if extras else x0
+    big = g0.extend(x0, extras, y, bounds) if extras else g0
     theta_all = big.unscale(big.fit())
-    r_rich = y - everything @ theta_all
-    del everything
+    r_rich = y - x0 @ theta_all[:p0]
+    for e, cols in zip(extras, cols_of, strict=True):
+        r_rich -= e @ theta_all[cols]
     n_eff = min(effective_samples(r_rich), float(n))
     floor = noise_floor(r_rich, s["t"], bounds)
     at_floor = base_score.heldout_rms <= FLOOR_GATE * floor

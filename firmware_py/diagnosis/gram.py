@@ -48,20 +48,20 @@ class BlockGram:
         return cls(gram, xty, yty, counts, scale)
 
     def extend(
-        self, x: np.ndarray, extra: np.ndarray, y: np.ndarray, bounds: Sequence[slice]
+        self, x: np.ndarray, extras: Sequence[np.ndarray], y: np.ndarray, bounds: Sequence[slice]
     ) -> BlockGram:
-        """This Gram with the columns ``extra`` appended (``x`` is the matrix it was built from)."""
-        sc = np.sqrt(np.mean(extra * extra, axis=0))
+        """This Gram with the column groups ``extras`` appended (``x``: the matrix it was built
+        from). Works block by block, so no n × P matrix of every column is ever made."""
+        sc = np.concatenate([np.sqrt(np.mean(e * e, axis=0)) for e in extras])
         sc = np.where(sc > 0, sc, 1.0)
-        es = extra / sc
-        p, k = x.shape[1], extra.shape[1]
+        p, k = x.shape[1], len(sc)
         B = len(bounds)
         gram = np.zeros((B, p + k, p + k))
         gram[:, :p, :p] = self.gram
         xty = np.zeros((B, p + k))
         xty[:, :p] = self.xty
         for b, sl in enumerate(bounds):
-            eb = es[sl]
+            eb = np.hstack([e[sl] for e in extras]) / sc
             cross = (x[sl] / self.scale).T @ eb
             gram[b, :p, p:] = cross
             gram[b, p:, :p] = cross.T

@@ -14,6 +14,7 @@ the autocorrelation first falls below zero): the decimation to the residual's ow
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -42,9 +43,9 @@ def noise_floor(
         rr, tt = r[sl], t[sl]
         if len(rr) < 64:
             continue
-        fs = 1.0 / float(np.median(np.diff(tt)))
+        fs = float(np.round(1.0 / float(np.median(np.diff(tt))), 3))
         fc = min(NOISE_CUTOFF_HZ, 0.25 * fs)
-        sos = butter(4, fc / (fs / 2), btype="highpass", output="sos")
+        sos = _highpass(fc / (fs / 2))
         hf = sosfiltfilt(sos, rr)
         keep = 1.0 - fc / (fs / 2)
         power += float(hf @ hf) / keep
@@ -52,6 +53,11 @@ def noise_floor(
     if count == 0:
         return difference_sigma(r)
     return math.sqrt(power / count)
+
+
+@functools.lru_cache(maxsize=16)
+def _highpass(wn: float) -> np.ndarray:
+    return butter(4, wn, btype="highpass", output="sos")
 
 
 def difference_sigma(residual: np.ndarray, bounds: Sequence[slice] | None = None) -> float:
