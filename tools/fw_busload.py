@@ -78,7 +78,7 @@ SAMPLES = 128
 class BusPlan:
     name: str
     nodes: list[int]
-    bitrate: int
+    bitrate: int | None  # None: not configured (a virtual bus), 1 Mbit/s assumed
 
 
 @dataclass
@@ -104,7 +104,9 @@ def config_from_dict(d: Mapping[str, Any], where: str = "config") -> PlanConfig:
         FrameKind.STATUS: _num(d, "status_hz", 50.0, where),
         FrameKind.SYNC: _num(d, "sync_hz", 0.0, where),
     }
-    bitrate = int(_num(d, "bitrate", DEFAULT_BITRATE, where))
+    if d.get("format") == "firmware_py.model":
+        raise ValueError(f"{where}: this is a model file; plan reads the robot config")
+    bitrate = int(_num(d, "bitrate", 0, where)) or None  # None: assumed 1 Mbit/s
     joints = d.get("joints", 1)
     if isinstance(joints, int) and not isinstance(joints, bool) and joints >= 1:
         nodes = list(range(1, joints + 1))
@@ -120,7 +122,7 @@ def config_from_dict(d: Mapping[str, Any], where: str = "config") -> PlanConfig:
             BusPlan(
                 str(b.get("name", f"can{i}")),
                 [int(n) for n in b["nodes"]],
-                int(_num(b, "bitrate", bitrate, f"{where}: bus[{i}]")),
+                int(_num(b, "bitrate", bitrate or 0, f"{where}: bus[{i}]")) or None,
             )
         )
     if not buses:
@@ -178,12 +180,13 @@ def plan_bus(codec: Codec, bus: BusPlan, rates: Mapping[FrameKind, float]) -> di
     return {
         "bus": bus.name,
         "nodes": bus.nodes,
-        "bitrate": bus.bitrate,
+        "bitrate": report.bitrate,
+        "bitrate_configured": report.bitrate_configured,
         "frames_per_s": report.frames_per_s,
         "worst_load": worst,
-        "expected_load": expected / bus.bitrate,
+        "expected_load": expected / report.bitrate,
         "headroom": 1.0 - worst,
-        "headroom_frames_per_s": max(0.0, (1.0 - worst) * bus.bitrate / frame_bits_worst(8)),
+        "headroom_frames_per_s": max(0.0, (1.0 - worst) * report.bitrate / frame_bits_worst(8)),
         "verdict": report.verdict(),
         "table": report.table(),
     }
@@ -417,7 +420,7 @@ def _plan(p: ToolParser, a: Any, codec: Codec) -> int:
     try:
         cfg = config_from_dict(d, str(a.config or "flags"))
         for bus in cfg.buses:
-            if bus.bitrate <= 0:
+            if bus.bitrate is not None and bus.bitrate <= 0:
                 raise ValueError(f"bus {bus.name}: bitrate must be positive")
             bad = [n for n in bus.nodes if n not in codec.nodes]
             if bad:
