@@ -16,6 +16,7 @@ import numpy as np
 
 from firmware_py.data import Samples
 from firmware_py.identification.cycles import swing_currents
+from firmware_py.identification.inertia import estimate_inertia, without_inertia
 from firmware_py.identification.plans import RPM
 from firmware_py.identification.results import CurveFit, ProcedureResult, format_table, param
 from firmware_py.model import (
@@ -161,6 +162,8 @@ def analyse_speed_sweep(s: Samples, v_scale: float) -> ProcedureResult:
     """Friction current If(v) per speed, and eq. 18's cubic in x = v / v_scale."""
     rows = swing_currents(s)
     _need_rows(rows, "speed-sweep", 5)
+    inertia, inertia_se = estimate_inertia(s, np.array([r.speed for r in rows]))
+    rows = swing_currents(without_inertia(s, inertia))
     table = format_table(
         ["speed [r/min]", "x = v/v_n", "I_ccw [A]", "I_cw [A]", "If [A]", "Ig [A]"],
         [[r.speed / RPM, r.speed / v_scale, r.i_ccw, r.i_cw, r.friction, r.gravity] for r in rows],
@@ -189,7 +192,12 @@ def analyse_speed_sweep(s: Samples, v_scale: float) -> ProcedureResult:
         },
     )
     res = ProcedureResult("speed-sweep", tables=[table], fits=[cf])
+    res.notes.append(
+        f"inertia from the ramps: {inertia:.4g} ± {inertia_se:.2g} A·s²/rad; the cruises' "
+        "currents are corrected by −J·q̈ before If is taken"
+    )
     res.extra = {
+        "inertia_A_s2_per_rad": {"value": inertia, "stderr": inertia_se},
         "v_scale_rad_s": v_scale,
         "v_scale_rpm": v_scale / RPM,
         "points": [

@@ -17,6 +17,8 @@ import numpy as np
 from firmware_py.data import Samples
 
 SETTLE_FRACTION = 0.3  # of each cruise, dropped at its start
+END_FRACTION = 0.1  # of each cruise, dropped at its end (a filtered q̈ smears the next ramp)
+BINS = 16  # angle bins over the common window
 _CRUISE = re.compile(r"^(?P<group>.+)-(?P<dir>ccw|cw)$")
 
 
@@ -75,17 +77,32 @@ def settled_rows(s: Samples, settle_fraction: float = SETTLE_FRACTION) -> dict[s
         if not m:
             continue
         skip = int(math.ceil((b - a) * settle_fraction))
-        if b - a - skip < 2:
+        tail = int(math.ceil((b - a) * END_FRACTION))
+        if b - tail - (a + skip) < 2:
             continue
-        out.setdefault(m["group"], {"ccw": [], "cw": []})[m["dir"]].append(np.arange(a + skip, b))
+        group = out.setdefault(m["group"], {"ccw": [], "cw": []})
+        group[m["dir"]].append(np.arange(a + skip, b - tail))
     return {
         g: {d: (np.concatenate(v) if v else np.zeros(0, int)) for d, v in dirs.items()}
         for g, dirs in out.items()
     }
 
 
-def swing_currents(s: Samples, settle_fraction: float = SETTLE_FRACTION) -> list[SwingCurrents]:
-    """Per group, in the order recorded, the settled ccw and cw means in their common window."""
+def _binned(q: np.ndarray, i: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean of i in each q bin (nan where a bin is empty)."""
+    k = np.clip(np.searchsorted(edges, q, side="right") - 1, 0, len(edges) - 2)
+    sums = np.bincount(k, weights=i, minlength=len(edges) - 1)
+    counts = np.bincount(k, minlength=len(edges) - 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+def swing_currents(
+    s: Samples, settle_fraction: float = SETTLE_FRACTION, bins: int = BINS
+) -> list[SwingCurrents]:
+    """Per group, in the order recorded, the settled ccw and cw currents in their common angle
+    window. The currents are averaged per angle bin first, so a direction that spends more
+    samples at one end of the window does not see a different mean gravity."""
     q, qd, i = s["q"], s["qd"], s["i"]
     out = []
     for group, rows in settled_rows(s, settle_fraction).items():
@@ -96,16 +113,22 @@ def swing_currents(s: Samples, settle_fraction: float = SETTLE_FRACTION) -> list
         hi = min(q[ccw].max(), q[cw].max())
         ccw = ccw[(q[ccw] >= lo) & (q[ccw] <= hi)]
         cw = cw[(q[cw] >= lo) & (q[cw] <= hi)]
-        if len(ccw) < 2 or len(cw) < 2:
+        if len(ccw) < 2 or len(cw) < 2 or hi <= lo:
+            continue
+        nb = max(1, min(bins, len(ccw) // 4, len(cw) // 4))
+        edges = np.linspace(lo, hi, nb + 1)
+        b_ccw, b_cw = _binned(q[ccw], i[ccw], edges), _binned(q[cw], i[cw], edges)
+        both = np.isfinite(b_ccw) & np.isfinite(b_cw)
+        if not both.any():
             continue
         out.append(
             SwingCurrents(
                 group=group,
-                q=float(np.mean(q[np.concatenate([ccw, cw])])),
+                q=float(np.mean(0.5 * (edges[:-1] + edges[1:])[both])),
                 speed_ccw=float(np.mean(np.abs(qd[ccw]))),
                 speed_cw=float(np.mean(np.abs(qd[cw]))),
-                i_ccw=float(np.mean(i[ccw])),
-                i_cw=float(np.mean(i[cw])),
+                i_ccw=float(np.mean(b_ccw[both])),
+                i_cw=float(np.mean(b_cw[both])),
                 std_ccw=float(np.std(i[ccw])),
                 std_cw=float(np.std(i[cw])),
                 n_ccw=len(ccw),

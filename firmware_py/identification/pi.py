@@ -17,12 +17,27 @@ from dataclasses import dataclass
 class Gains:
     """Cascade gains. Velocity loop in A per rad/s (and per rad), position loop in 1/s."""
 
-    kp_vel: float = 2.0  # A / (rad/s)
-    ki_vel: float = 20.0  # A / rad
-    kp_pos: float = 15.0  # (rad/s) / rad
-    ki_pos: float = 5.0  # (rad/s) / (rad·s)
+    kp_vel: float = 8.0  # A / (rad/s): ~100 rad/s velocity bandwidth on a 0.08 A·s²/rad joint
+    ki_vel: float = 160.0  # A / rad: integral corner at 20 rad/s
+    kp_pos: float = 10.0  # (rad/s) / rad: well inside the velocity loop's bandwidth
+    ki_pos: float = 2.0  # (rad/s) / (rad·s)
     i_int_max: float = 3.0  # A: the most the velocity integrator may hold
     v_int_max: float = 0.5  # rad/s: the most the position integrator may hold
+
+    @classmethod
+    def for_rate(cls, rate_hz: float, **overrides: float) -> Gains:
+        """Defaults scaled for a loop slower than 1 kHz: each cycle of delay costs phase, so the
+        velocity bandwidth is kept near rate/60 (at 250 Hz, half the 1 kHz gains)."""
+        k = min(1.0, max(rate_hz, 50.0) / 500.0)
+        g = cls()
+        base = {
+            "kp_vel": g.kp_vel * k,
+            "ki_vel": g.ki_vel * k * k,
+            "kp_pos": g.kp_pos * k,
+            "ki_pos": g.ki_pos * k,
+        }
+        base.update(overrides)
+        return cls(**base)
 
     def __post_init__(self) -> None:
         for name in ("kp_vel", "ki_vel", "kp_pos", "ki_pos", "i_int_max", "v_int_max"):

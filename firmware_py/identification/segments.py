@@ -75,7 +75,8 @@ class Hold(Segment):
 @dataclass
 class Move(Segment):
     """A trapezoidal-velocity move to ``target`` at ``speed`` with ``accel``. The cruise is
-    labelled ``<name>-ccw``/``<name>-cw``; acceleration and deceleration ``<name>-ramp``."""
+    labelled ``<name>-ccw``/``<name>-cw`` and runs on the velocity loop alone; acceleration and
+    deceleration, ``<name>-ramp``, track the position too."""
 
     name: str
     target: float
@@ -120,7 +121,11 @@ class Move(Segment):
                 a * r,
                 (f"{self.name}-ramp"),
             )
-        return Reference(phase, self._q0 + s * d, s * vel)
+        # the cruise holds speed on the velocity loop alone: a position correction there would
+        # make the speed drift, and the drift's inertia current would bias If
+        return Reference(
+            phase, self._q0 + s * d, s * vel, track_position=not phase.endswith(("-ccw", "-cw"))
+        )
 
     def end_position(self, q_start: float) -> float:
         return self.target
