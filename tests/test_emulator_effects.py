@@ -19,8 +19,9 @@ TEO = load_scenario("teo_shoulder")
 
 
 def steady_velocity(sc: Scenario, current: float, seconds: float = 3.0) -> tuple[float, Rig]:
-    rig = Rig(sc)
-    rig.run(seconds, current=current)
+    """Constant current for ``seconds``; setpoints every 5 ms and 200 Hz feedback keep it fast."""
+    rig = Rig(sc.replace_drive(feedback_hz=200.0))
+    rig.run(seconds, current=current, dt=0.005)
     v = rig.node.joints[0].qd
     rig.close()
     return v, rig
@@ -236,3 +237,58 @@ def test_basic_is_gravity_plus_tanh_coulomb_plus_viscous_only() -> None:
         rig.run(1.0, current=lambda _t: (t["mgl"] * math.sin(j.q) + extra) / t["kt_link"])
         v_exp = brentq(lambda v: _cv(sc, v) - extra, 0, 1)
         assert j.qd == pytest.approx(v_exp, rel=0.02)
+
+
+def test_lifting_friction_acts_only_against_gravity_in_all_four_quadrants() -> None:
+    """Gravity exactly compensated, a constant extra torque: the joint is slower when the
+    motion lifts the link (v·g > 0) than when it lowers it, on either side of hanging."""
+    sc = TEO.only_effects("gravity", "coulomb", "viscous", "lifting_friction")
+    sc = sc.with_effects(coulomb={"neg_Nm": 5.535}, viscous={"neg_Nms": 5.825})  # symmetric
+    t = sc.truth()
+    mgl, ktn = t["mgl"], t["kt_link"]
+    fc, b = t["coulomb_pos_Nm"], t["viscous_pos_Nms"]
+    lc, lb = t["lifting_friction.coulomb_Nm"], t["lifting_friction.viscous_Nms"]
+    extra = 9.0
+    for q0, direction in ((1.2, 1), (1.2, -1), (-1.2, 1), (-1.2, -1)):
+        lifting = q0 * direction > 0
+        with Rig(sc.replace_joint(q_init_rad=q0)) as rig:
+            j = rig.node.joints[0]
+
+            def drive(_t: float, j=j, d=direction) -> float:  # noqa: ANN001
+                return (mgl * math.sin(j.q) + d * extra) / ktn
+
+            rig.run(1.0, current=drive)
+            assert q0 * j.q > 0  # still on the same side of hanging
+            v = abs(j.qd)
+            expected = (extra - fc - (lc if lifting else 0.0)) / (b + (lb if lifting else 0.0))
+            assert v == pytest.approx(expected, rel=0.02), (q0, direction)
+
+
+def test_gear_ripple_grows_with_the_transmitted_torque() -> None:
+    """Held still by a stiff hand while the motor carries gravity: the hand feels the ripple,
+    which vanishes where gravity does (hanging) and scales with the load."""
+    sc = TEO.only_effects("gravity", "gear_ripple").replace_drive(brake_when_disabled=False)
+    t = sc.truth()
+    mgl, ktn, N = t["mgl"], t["kt_link"], t["ratio"]
+    a, c, k = t["gear_ripple.cos"], t["gear_ripple.sin"], t["gear_ripple.order"]
+    felt = {}
+    for q0 in (0.0, 0.4, 1.2):
+        with Rig(sc.replace_joint(q_init_rad=q0)) as rig:
+            j = rig.node.joints[0]
+            rig.node.set_hand(1, HandScript([SpringDrag(0.0, 1e-3, q0, q0, 1e6, 2e3)]))
+            rig.run(0.2, current=mgl * math.sin(q0) / ktn)
+            held: list[float] = []  # average out the Hall noise the current loop passes on
+            rig.run(
+                0.1,
+                current=mgl * math.sin(q0) / ktn,
+                each=lambda r, held=held: held.append(r.node.joints[0].hand_torque),
+            )
+            r = a * math.cos(k * N * j.q) + c * math.sin(k * N * j.q)
+            tau_g = mgl * math.sin(j.q)
+            # at rest: Kt·N·i − g + h + (g − h)·r = 0 with Kt·N·i = g(q0)
+            expected = (tau_g - mgl * math.sin(q0) - tau_g * r) / (1 - r)
+            mean = sum(held) / len(held)
+            assert mean == pytest.approx(expected, abs=0.01)
+            felt[q0] = abs(mean)
+    assert felt[0.0] < 0.005
+    assert felt[1.2] > 0.2

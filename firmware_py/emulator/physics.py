@@ -86,6 +86,15 @@ class JointPhysics:
         lf = e.get("load_friction")
         self.load_on = lf is not None
         self.mu = float(lf["mu"]) if lf else 0.0
+        gr = e.get("gear_ripple")
+        self.ripple_on = gr is not None
+        self.ripple_cos = float(gr["cos"]) if gr else 0.0
+        self.ripple_sin = float(gr["sin"]) if gr else 0.0
+        self.ripple_order = float(gr["order"]) if gr else 2.0
+        lift = e.get("lifting_friction")
+        self.lift_on = lift is not None
+        self.lift_c = float(lift["coulomb_Nm"]) if lift else 0.0
+        self.lift_b = float(lift["viscous_Nms"]) if lift else 0.0
         cg = e.get("cogging")
         self.cogging_on = cg is not None and len(cg["amplitudes_Nm"]) > 0
         # link torque = N · motor cogging torque
@@ -186,6 +195,15 @@ class JointPhysics:
         s_exp = self.s_exp
         stribeck_on = self.stribeck_on
         load_on = self.load_on
+        ripple_on = self.ripple_on
+        r_cos = self.ripple_cos
+        r_sin = self.ripple_sin
+        r_order = self.ripple_order * p.gear_ratio  # per link radian
+        cos = math.cos
+        need_trans = load_on or ripple_on
+        lift_on = self.lift_on
+        lift_c = self.lift_c * kc
+        lift_b = self.lift_b * kv
         mu = self.mu
         cogging_on = self.cogging_on
         cogging = self.cogging
@@ -220,6 +238,7 @@ class JointPhysics:
         acc_i2 = 0.0
         n_sat = 0
         F = 0.0
+        tau_t = 0.0
         sigma = p.hall_noise_A
         noise = (self.rng.standard_normal(n) * sigma).tolist() if sigma > 0 else [0.0] * n
 
@@ -277,6 +296,12 @@ class JointPhysics:
                 thm = ratio * q
                 for a, h, ph in cogging:
                     tau += a * sin(h * thm + ph)
+            if need_trans:
+                # torque carried by the gear teeth: what the link needs beyond the hand's share
+                tau_t = j_link * qdd + tau_g - tau_h
+                if ripple_on:
+                    wq = r_order * q
+                    tau += tau_t * (r_cos * cos(wq) + r_sin * sin(wq))
             # --- friction: Coulomb level and viscous slope for the direction of motion
             if v > 0.0 or (v == 0.0 and tau >= 0.0):
                 fc = fc_pos
@@ -287,10 +312,14 @@ class JointPhysics:
                 bv = bv_neg
                 csc = csn
             if load_on:
-                # torque carried by the gear teeth: what the link needs beyond the hand's share
-                fc += mu * abs(j_link * qdd + tau_g - tau_h)
+                fc += mu * (tau_t if tau_t >= 0.0 else -tau_t)
             F = bv * v
             dF = bv
+            if lift_on and v * tau_g > 0.0:
+                # lifting: extra friction while moving against gravity (seed 001's tau_fg)
+                th = tanh(v * inv_vreg)
+                F += lift_c * th + lift_b * v
+                dF += lift_c * (1.0 - th * th) * inv_vreg + lift_b
             av = v if v >= 0.0 else -v
             if hs_on and av > hs_knee:
                 r = (av - hs_knee) * inv_knee

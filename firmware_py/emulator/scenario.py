@@ -33,6 +33,12 @@ EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
     "stribeck": {"fs_Nm": 2.0, "vs_rad_s": 0.05, "exponent": 2.0},
     # the Coulomb level grows by mu·|transmitted torque| (harmonic-drive tooth load)
     "load_friction": {"mu": 0.1},
+    # harmonic-drive ripple: transmitted torque × (cos·cos(k·θm) + sin·sin(k·θm)), k = order
+    # per wave-generator (motor) turn: 2 for a harmonic drive; it grows with the load
+    "gear_ripple": {"cos": 0.03, "sin": 0.01, "order": 2.0},
+    # extra friction only while moving against gravity (v·g > 0): seed 001's τ_fg, physically
+    # the tooth load of lifting; c·tanh(v / v_reg) + b·v with the Coulomb v_reg
+    "lifting_friction": {"coulomb_Nm": 1.0, "viscous_Nms": 1.0},
     # Σ a_k·sin(h_k·θm + φ_k), θm = N·q the motor angle; a_k in N·m at the motor
     "cogging": {"amplitudes_Nm": [0.002], "harmonics": [24.0], "phases_rad": [0.0]},
     # grease thins as the winding warms: F(T) = F0·(1 − k·(T − T0))
