@@ -1,0 +1,255 @@
+"""Run an identification experiment on one joint through the daemon's own loop.
+
+Procedures (seed 000 = JITRI5 link, seed 001 = TEO shoulder):
+  oscillate     slow constant-speed swings about each pose: Ig = (I_ccw + I_cw)/2, If = (I_ccw −
+                I_cw)/2, then Ic and q0 of Ig = Ic·cos(q − q0)           (seed 000, eqs. 12–17)
+  speed-sweep   the swing at 1…41 r/min: friction current against speed, cubic of eq. 18
+  angle-sweep   poses 0°…90° every 4.5°: Table 1 (angle, ccw, cw, average, Coulomb), eq. 19
+  torque-steps  14 constant currents −1…+1 A: steady velocity (or the velocity reached before the
+                joint limit), eq. 20 per direction, eq. 22 + τ_fg of eq. 23  (seed 001)
+  excite        a band-limited multi-sine over the range: general-purpose data for fit/diagnose
+
+The joint is driven in current mode with position and velocity PI loops in the controller; the
+loop's limits and e-stop apply, and the experiment stops itself (current to zero) on an e-stop,
+a drive fault, lost feedback or the joint leaving its range. Output in --out DIR: the raw bus
+capture <procedure>.log (candump format, python-can), the decoded <procedure>.csv (t, joint, q,
+qd, i, i_cmd, temp, phase) and, with --plot, <procedure>_<fit>.png (data, fit, residual).
+
+Examples:
+  firmware-py identify oscillate --joint 1 --sim --scenario teo_shoulder --json osc.json
+  firmware-py identify speed-sweep --joint 1 --sim --scenario jitri_link --plot --out runs/
+  firmware-py identify torque-steps --joint 1 --sim --scenario teo_shoulder --model osc.toml
+  firmware-py identify angle-sweep --joint 1 --interface socketcan --channel can0 --range -5 95
+  firmware-py identify excite --joint 1 --sim --scenario teo_shoulder --effect stribeck=on
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from firmware_py.data import write_csv
+from firmware_py.identification.pi import Gains
+from firmware_py.identification.plans import RPM, Swing
+from firmware_py.identification.procedures import PROCEDURES, Options, build
+from firmware_py.identification.source import ExperimentSource, Range
+
+DEG = math.pi / 180
+# joint ranges [deg] for the shipped scenarios (the emulated links have no end stops of their own)
+SIM_RANGES = {"teo_shoulder": (-10.0, 120.0), "basic": (-10.0, 120.0), "jitri_link": (-95.0, 95.0)}
+SIM_START = {"teo_shoulder": 0.0, "basic": 0.0, "jitri_link": -90.0}  # where each link hangs
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("procedure", choices=PROCEDURES)
+    p.add_argument("--joint", type=int, required=True, help="node number of the joint")
+    src = p.add_argument_group("where")
+    src.add_argument("--sim", action="store_true", help="lock-step against the emulator")
+    src.add_argument("--scenario", default="teo_shoulder", help="emulator scenario (--sim)")
+    src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
+    src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
+    src.add_argument("--interface", help="python-can interface of a live bus, e.g. socketcan")
+    src.add_argument("--channel", help="live bus channel, e.g. can0")
+    src.add_argument("--config", help="robot config TOML for a live bus (limits, rate)")
+    p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (1000; config)")
+    p.add_argument("--range", nargs=2, type=float, metavar=("LO", "HI"), help="joint range [°]")
+    p.add_argument("--model", type=Path, help="model file whose gravity is fed forward")
+    p.add_argument("--out", type=Path, default=Path("."), help="output directory (.)")
+    p.add_argument("--json", type=Path, help="write the fitted parameters as one JSON object")
+    p.add_argument("--plot", action="store_true", help="write a PNG per fit")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = p.add_argument_group("procedure settings")
+    g.add_argument("--poses", type=float, nargs="+", help="oscillate poses [°]")
+    g.add_argument("--amplitude", type=float, default=3.0, help="swing half-angle [°] (3)")
+    g.add_argument("--swing-speed", type=float, default=0.1, help="swing speed [rad/s] (0.1)")
+    g.add_argument("--cycles", type=int, default=2, help="swing cycles per pose (2)")
+    g.add_argument(
+        "--angles",
+        type=float,
+        nargs=3,
+        metavar=("FROM", "TO", "STEP"),
+        default=(0.0, 90.0, 4.5),
+        help="angle-sweep poses [°] (0 90 4.5)",
+    )
+    g.add_argument("--speeds", type=float, nargs="+", help="speed-sweep speeds [r/min]")
+    g.add_argument(
+        "--speed-unit", type=float, default=20.0, help="eq. 18's x = v / SPEED_UNIT [r/min] (20)"
+    )
+    g.add_argument("--currents", type=float, nargs="+", help="torque-steps currents [A]")
+    g.add_argument("--push-seconds", type=float, default=3.0, help="longest push [s] (3)")
+    g.add_argument("--seconds", type=float, default=30.0, help="excite length [s] (30)")
+    g.add_argument("--seed", type=int, default=0, help="excite phases and emulator noise (0)")
+
+
+def _options(a: argparse.Namespace) -> Options:
+    o = Options(
+        swing=Swing(amplitude=a.amplitude * DEG, speed=a.swing_speed, cycles=a.cycles),
+        angle_from=a.angles[0] * DEG,
+        angle_to=a.angles[1] * DEG,
+        angle_step=a.angles[2] * DEG,
+        speed_unit=a.speed_unit * RPM,
+        push_seconds=a.push_seconds,
+        excite_seconds=a.seconds,
+        seed=a.seed,
+    )
+    if a.poses:
+        o.poses = [x * DEG for x in a.poses]
+    if a.speeds:
+        o.speeds = [x * RPM for x in a.speeds]
+    if a.currents:
+        o.currents = list(a.currents)
+    return o
+
+
+class _Bar:
+    """tqdm over experiment seconds, with the time left."""
+
+    def __init__(self, quiet: bool, label: str) -> None:
+        self.bar: Any = None
+        if not quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=1.0,
+                desc=label,
+                unit="s",
+                bar_format=(
+                    "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{remaining} left]"
+                ),
+                file=sys.stderr,
+            )
+
+    def __call__(self, done: float, planned: float) -> None:
+        if self.bar is not None:
+            self.bar.total = round(max(planned, done), 1)
+            self.bar.update(round(done - self.bar.n, 3))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _gravity(path: Path | None, joint: int) -> Any:
+    if path is None:
+        return None
+    from firmware_py.model import JointModel, ModelFile
+
+    m = ModelFile.load(path).joint(joint)
+    return JointModel([t.copy() for t in m.terms if t.group.value == "gravity"])
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_py.control import load_config
+    from firmware_py.identification.runner import (
+        default_config,
+        experiment_limits,
+        run_live,
+        run_sim,
+    )
+
+    if not args.sim and not (args.interface and args.channel):
+        print("firmware-py identify: give --sim, or --interface and --channel", file=sys.stderr)
+        return 2
+    try:
+        gravity = _gravity(args.model, args.joint)
+        cfg0 = None if args.sim or not args.config else load_config(args.config)
+        if args.range:
+            lo, hi = args.range
+        elif args.sim and args.scenario in SIM_RANGES:
+            lo, hi = SIM_RANGES[args.scenario]
+        elif cfg0 is not None:
+            lim = cfg0.limits(args.joint)
+            lo, hi = lim.q_min / DEG, lim.q_max / DEG
+        else:
+            raise ValueError("give the joint's range with --range LO HI [°]")
+        rate = args.rate or (cfg0.rate_hz if cfg0 else 1000.0)
+        r = Range(lo * DEG, hi * DEG)
+        proc = build(args.procedure, r, _options(args), gravity)
+        ff = None
+        if gravity is not None:
+            gm = gravity
+            ff = lambda q, qd: gm.command(q, qd, 25.0, _gravity_mode())  # noqa: E731
+        source = ExperimentSource(
+            args.joint,
+            proc.segments,
+            r,
+            gains=Gains.for_rate(rate),
+            feedforward=ff,
+            current_limit=5.0,
+            rate_hz=rate,
+            name=args.procedure,
+        )
+        limits = experiment_limits(source, velocity=max(proc.max_speed, 1.0) + 1.0, current=5.0)
+        args.out.mkdir(parents=True, exist_ok=True)
+        capture = args.out / f"{args.procedure}.log"
+        bar = _Bar(args.quiet, args.procedure)
+        try:
+            if args.sim:
+                from firmware_py.cli.emulate import build_scenario
+
+                ns = argparse.Namespace(
+                    scenario=args.scenario,
+                    effect=args.effect,
+                    set=args.set,
+                    feedback_hz=None,
+                    status_hz=None,
+                    watchdog_ms=None,
+                    timeout_action=None,
+                    sync=False,
+                )
+                sc = build_scenario(ns)
+                lim = sc.joint.current_limit_A
+                source.current_limit = min(source.current_limit, lim)
+                cfg = default_config(args.joint, rate, limits)
+                start = SIM_START.get(args.scenario, 0.5 * (lo + hi)) * DEG
+                out = run_sim(
+                    sc,
+                    source,
+                    cfg,
+                    q_start_guess=start,
+                    record=capture,
+                    progress=bar,
+                    seed=args.seed,
+                )
+            else:
+                cfg = default_config(args.joint, rate, limits, args.interface, args.channel)
+                out = run_live(
+                    source, cfg, q_start_guess=0.5 * (lo + hi) * DEG, record=capture, progress=bar
+                )
+        finally:
+            bar.close()
+    except (ValueError, OSError) as e:
+        print(f"firmware-py identify: {e}", file=sys.stderr)
+        return 2
+    csv_path = args.out / f"{args.procedure}.csv"
+    write_csv(csv_path, out.samples)
+    print(f"capture: {capture}\nsamples: {csv_path} ({len(out.samples)} rows)")
+    if out.aborted:
+        print(f"ABORTED after {out.seconds:.1f} s: {out.aborted}", file=sys.stderr)
+        return 1
+    try:
+        res = proc.analyse(out.samples)
+    except ValueError as e:
+        print(f"firmware-py identify: analysis failed: {e}", file=sys.stderr)
+        return 1
+    print(res.report())
+    if args.plot:
+        from firmware_py.identification.plot import plot_fit
+
+        for cf in res.fits:
+            print(f"plot: {plot_fit(cf, args.out / f'{args.procedure}_{cf.key}.png')}")
+    if args.json:
+        doc = {**res.as_json(), "joint": args.joint, "csv": str(csv_path), "capture": str(capture)}
+        args.json.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+        print(f"json: {args.json}")
+    return 0
+
+
+def _gravity_mode() -> Any:
+    from firmware_py.model import Mode
+
+    return Mode.GRAVITY
