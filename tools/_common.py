@@ -89,15 +89,20 @@ class _StopFlag:
 
 def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] | None:
     """Receive from a SocketcanBus keeping the kernel's nanoseconds exact: python-can's float
-    timestamp loses them, and candump's microseconds would then differ once in ~15 frames."""
+    timestamp loses them, and candump's microseconds would then differ once in ~15 frames.
+    Under load it costs one system call a frame (it only waits when nothing is queued)."""
     from can.interfaces.socketcan.constants import CANFD_MTU, SO_TIMESTAMPNS
     from can.interfaces.socketcan.socketcan import dissect_can_frame
 
     sock: socket.socket = bus.socket  # type: ignore[attr-defined]
-    ready, _, _ = select.select([sock], [], [], max(timeout, 0.0))
-    if not ready:
-        return None
-    cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, socket.CMSG_SPACE(_TIMESPEC.size))
+    anc_size = socket.CMSG_SPACE(_TIMESPEC.size)
+    try:
+        cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, anc_size, socket.MSG_DONTWAIT)
+    except BlockingIOError:
+        ready, _, _ = select.select([sock], [], [], max(timeout, 0.0))
+        if not ready:
+            return None
+        cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, anc_size)
     ts_ns = time.time_ns()
     for level, kind, data in anc:
         if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
@@ -122,6 +127,16 @@ def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] 
     return msg, ts_ns
 
 
+def receive(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] | None:
+    """One frame and its timestamp in ns (exact on SocketCAN), or None after ``timeout``."""
+    if type(bus).__name__ == "SocketcanBus":
+        return _socketcan_recv(bus, timeout)
+    msg = bus.recv(timeout=max(timeout, 0.0))
+    if msg is None:
+        return None
+    return msg, (timestamp_ns(msg) if msg.timestamp else time.time_ns())
+
+
 def live_frames(
     bus: can.BusABC,
     channel: str,
@@ -133,7 +148,6 @@ def live_frames(
     """Frames from a live bus. Yields None every ``poll_s`` without traffic so a caller can
     redraw. Ends after ``idle_timeout_ms`` without a frame (candump -T), after ``duration_s``,
     or when ``stop`` is set."""
-    exact = type(bus).__name__ == "SocketcanBus"
     start = time.monotonic()
     last_rx = start
     while stop is None or not stop.is_set():
@@ -147,20 +161,21 @@ def live_frames(
             if (now - last_rx) * 1000 >= idle_timeout_ms:
                 return
             wait = min(wait, idle_timeout_ms / 1000 - (now - last_rx))
-        if exact:
-            got = _socketcan_recv(bus, wait)
-            if got is None:
-                yield None
-                continue
-            msg, ts_ns = got
-        else:
-            msg = bus.recv(timeout=max(wait, 0.0))
-            if msg is None:
-                yield None
-                continue
-            ts_ns = timestamp_ns(msg) if msg.timestamp else time.time_ns()
+        got = receive(bus, wait)
+        if got is None:
+            yield None
+            continue
         last_rx = time.monotonic()
-        yield Frame(msg, ts_ns, channel)
+        yield Frame(got[0], got[1], channel)
+
+
+def queued_frames(bus: can.BusABC, channel: str, until_ns: int) -> Iterator[Frame]:
+    """Frames already waiting in the receive queue and stamped up to ``until_ns``: a snapshot
+    taken by a process that lags behind the traffic still counts every frame of its window."""
+    while (got := receive(bus, 0.0)) is not None:
+        yield Frame(got[0], got[1], channel)
+        if got[1] > until_ns:
+            return
 
 
 def file_frames(path: Path, default_channel: str = "can0") -> Iterator[Frame]:

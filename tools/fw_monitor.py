@@ -36,6 +36,7 @@ from firmware_py_tools._common import (
     file_frames,
     live_frames,
     open_bus,
+    queued_frames,
 )
 
 from firmware_py.protocol.busload import DEFAULT_BITRATE, frame_bits_exact
@@ -406,13 +407,16 @@ def main(
             )
             out.write("\x1b[H\x1b[2J" + text + "\n" if color else text + "\n\n")
             out.flush()
+        if snapshot_only:
+            now = time.time_ns()
+            for fr in queued_frames(bus, a.channel, now):
+                if fr.ts_ns <= now:
+                    mon.add(fr)
+            _print_snapshot(mon.snapshot(now, now - started), a, out, a.channel, note)
     except KeyboardInterrupt:
         pass
     finally:
         bus.shutdown()
-    if snapshot_only:
-        now = time.time_ns()
-        _print_snapshot(mon.snapshot(now, now - started), a, out, a.channel, note)
     return 0
 
 
