@@ -240,6 +240,7 @@ class EmulatorNode:
             "sync_errors": 0,
             "sent": 0,
             "send_errors": 0,
+            "recv_errors": 0,
         }
         if scenario.hand is not None:
             for j in self.joints:
@@ -322,13 +323,20 @@ class EmulatorNode:
     def drain(self) -> int:
         """Apply every frame waiting on the bus; returns how many."""
         n = 0
-        recv = self.bus.recv
         while True:
-            msg = recv(timeout=0)
+            msg = self._recv(0.0)
             if msg is None:
                 return n
             self.handle(msg)
             n += 1
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """One frame or None; a bus error is counted, never raised (the drive keeps running)."""
+        try:
+            return self.bus.recv(timeout=timeout)
+        except (can.CanError, OSError):
+            self.counters["recv_errors"] += 1
+            return None
 
     # --- physics and frames out ----------------------------------------------------------
     def advance_to_substep(self, end: int) -> None:
@@ -354,7 +362,7 @@ class EmulatorNode:
             try:
                 send(msg)
                 self.counters["sent"] += 1
-            except can.CanError:
+            except (can.CanError, OSError):
                 self.counters["send_errors"] += 1
         return len(out)
 
@@ -388,7 +396,6 @@ class EmulatorNode:
         sim0 = self.time
         skipped = 0.0
         loops = 0
-        recv = self.bus.recv
         while not stop_event.is_set():
             elapsed = time.perf_counter() - wall0
             if duration is not None and elapsed >= duration:
@@ -401,12 +408,12 @@ class EmulatorNode:
             self.flush()
             loops += 1
             wait = self._next_due() - target
-            msg = recv(timeout=min(max(wait, 0.0), 0.001))
+            msg = self._recv(min(max(wait, 0.0), 0.001))
             while msg is not None:
                 elapsed = time.perf_counter() - wall0
                 self.advance_to_substep(int((sim0 + elapsed - skipped) * f))
                 self.handle(msg)
-                msg = recv(timeout=0)
+                msg = self._recv(0.0)
             self.flush()
         self._target = self.time
         return {"wall_s": time.perf_counter() - wall0, "skipped_s": skipped, "loops": loops}
