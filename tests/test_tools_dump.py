@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -284,3 +285,43 @@ def test_bad_arguments_one_line_status_2(args: list[str]) -> None:
 def test_help_has_examples() -> None:
     r = run_tool("--help")
     assert r.returncode == 0 and "examples:" in r.stdout and "fw-dump -L vcan0" in r.stdout
+
+
+def test_decode_equals_cantools_decode_on_random_payloads(tmp_path: Path) -> None:
+    """Every message of the DBC with random payloads (bad CRCs, stale counters, values outside
+    the value tables included): our meaning, flags aside, is what ``cantools decode`` prints."""
+    import random
+
+    codec = default_codec()
+    rng = random.Random(5)
+    layouts = sorted(codec.by_id.values(), key=lambda lay: lay.frame_id)
+    msgs = []
+    for i in range(400):
+        lay = layouts[i % len(layouts)]
+        m = _msg(lay.frame_id, bytes(rng.getrandbits(8) for _ in range(lay.dlc)))
+        m.timestamp = T0 + i * 1e-4
+        msgs.append(m)
+    log = tmp_path / "random.log"
+    write_capture(log, msgs)
+    lines = run_tool("-L", "--file", str(log)).stdout
+    ref = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", "--single-line", str(codec.dbc_path)],
+        input=lines,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout.splitlines()
+    out = io.StringIO()
+    assert fw_dump.main(["-L", "--decode", "--file", str(log)], out=out) == 0
+    ours = out.getvalue().splitlines()
+    assert len(ours) == len(ref) == len(msgs)
+    flagged = 0
+    for have, want in zip(ours, ref, strict=True):
+        frame, meaning = have.split("  :: ")
+        ref_frame, ref_meaning = want.split(" :: ")
+        assert frame == ref_frame
+        text, *flags = meaning.split(" !")
+        flagged += bool(flags)
+        assert re.sub(r"^J\d+ ", "", text) == ref_meaning
+    assert flagged > 0  # random payloads do break CRCs and counters
