@@ -14,6 +14,7 @@ import pytest
 from scipy.optimize import brentq
 
 from firmware_py.emulator import HandScript, Push, Rig, Scenario, SpringDrag, load_scenario
+from firmware_py.protocol import DriveState
 
 TEO = load_scenario("teo_shoulder")
 
@@ -292,3 +293,42 @@ def test_gear_ripple_grows_with_the_transmitted_torque() -> None:
             felt[q0] = abs(mean)
     assert felt[0.0] < 0.005
     assert felt[1.2] > 0.2
+
+
+def test_gear_compliance_lost_motion_is_backlash_plus_torque_over_stiffness() -> None:
+    """The motor held on its brake, the hand twists the link one way then the other: the
+    link turns through the backlash plus torque / stiffness each way (a lost-motion test)."""
+    sc = TEO.only_effects("gear_compliance")
+    t = sc.truth()
+    k, b = t["gear_compliance.stiffness_Nm_rad"], t["gear_compliance.backlash_rad"]
+    tau = 20.0
+    ends = []
+    for sign in (1, -1):
+        with Rig(sc) as rig:  # disabled: the brake holds the motor side
+            j = rig.node.joints[0]
+            rig.node.set_hand(1, HandScript([Push(0.0, 10.0, sign * tau)]))
+            rig.run(1.0)
+            assert j.drive.state is DriveState.DISABLED and j.physics.vm == 0.0
+            ends.append(j.q)
+            assert rig.latest[("Encoder", 1)]["position"] == pytest.approx(0.0, abs=1e-6)
+    assert ends[0] - ends[1] == pytest.approx(b + 2 * tau / k, rel=0.02)
+    # a rigid gear has no lost motion at all
+    with Rig(TEO.only_effects()) as rig:
+        rig.node.set_hand(1, HandScript([Push(0.0, 10.0, tau)]))
+        rig.run(0.5)
+        assert rig.node.joints[0].q == 0.0
+
+
+def test_gear_compliance_winds_up_under_gravity_and_the_motor_encoder_cannot_see_it() -> None:
+    sc = TEO.only_effects("gravity", "gear_compliance").replace_joint(q_init_rad=math.pi / 2)
+    t = sc.truth()
+    k, b = t["gear_compliance.stiffness_Nm_rad"], t["gear_compliance.backlash_rad"]
+    with Rig(sc) as rig:
+        j = rig.node.joints[0]
+        rig.run(1.0, current=t["mgl"] / t["kt_link"])
+        assert j.q == pytest.approx(math.pi / 2, abs=math.radians(0.5))  # it holds
+        wind_up = j.physics.qm - j.q
+        assert wind_up == pytest.approx(t["mgl"] * math.sin(j.q) / k + b / 2, rel=0.02)
+        enc = rig.latest[("Encoder", 1)]["position"]
+        assert enc == pytest.approx(j.physics.qm, abs=1e-5)
+        assert abs(enc - j.q) > 4e-4  # the encoder reads the motor, not the sagging link

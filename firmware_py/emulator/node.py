@@ -74,6 +74,11 @@ class EmulatedJoint:
         return self.physics.qd
 
     @property
+    def q_motor(self) -> float:
+        """Motor-side angle in link radians (θm / N); differs from q only with gear_compliance."""
+        return self.physics.qm
+
+    @property
     def current(self) -> float:
         """True winding current [A]."""
         return self.physics.i

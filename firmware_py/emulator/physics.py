@@ -45,6 +45,10 @@ class JointPhysics:
         self.q = p.zero_angle_rad if p.q_init_rad is None else p.q_init_rad
         self.qd = 0.0
         self.qdd = 0.0
+        # motor side of the gear, in link radians (θm / N); equals q unless the gear is compliant
+        self.qm = self.q
+        self.vm = 0.0
+        self.compliance_on = False
         self.i = 0.0  # true winding current [A]
         self.i_meas = 0.0  # last Hall sample [A]
         self.voltage = 0.0  # bridge voltage last sub-step [V]
@@ -95,6 +99,21 @@ class JointPhysics:
         self.lift_on = lift is not None
         self.lift_c = float(lift["coulomb_Nm"]) if lift else 0.0
         self.lift_b = float(lift["viscous_Nms"]) if lift else 0.0
+        gc = e.get("gear_compliance")
+        was_on = self.compliance_on
+        self.compliance_on = gc is not None
+        self.k_gear = float(gc["stiffness_Nm_rad"]) if gc else 0.0
+        self.c_gear = float(gc["damping_Nms_rad"]) if gc else 0.0
+        self.half_backlash = 0.5 * float(gc["backlash_rad"]) if gc else 0.0
+        if self.compliance_on and not was_on:
+            # start at static equilibrium: the gear wound up by the gravity load
+            tg = p.mgl * math.sin(self.q - p.zero_angle_rad) if "gravity" in e else 0.0
+            side = math.copysign(self.half_backlash, tg) if tg else 0.0
+            self.qm = self.q + tg / self.k_gear + side
+            self.vm = self.qd
+        elif not self.compliance_on:
+            self.qm = self.q
+            self.vm = self.qd
         cg = e.get("cogging")
         self.cogging_on = cg is not None and len(cg["amplitudes_Nm"]) > 0
         # link torque = N · motor cogging torque
@@ -157,8 +176,14 @@ class JointPhysics:
         dt = self.dt
         ktn = p.kt_link
         kbn = p.kb_Vs_rad * p.gear_ratio
-        J = p.inertia
+        comp_on = self.compliance_on
         j_link = p.link_inertia
+        # the body friction acts on: the whole joint, or the motor side of a compliant gear
+        J = p.gear_ratio**2 * p.rotor_inertia_kgm2 if comp_on else p.inertia
+        k_gear = self.k_gear
+        c_gear = self.c_gear
+        half_b = self.half_backlash
+        inv_jl = 1.0 / j_link if comp_on else 0.0
         vbus = p.bus_voltage_V
         wc = 2.0 * math.pi * p.current_loop_hz
         kp = p.inductance_H * wc
@@ -224,10 +249,13 @@ class JointPhysics:
         t_hand = t_start - self.hand_t0
         hand_peak = self.hand_peak
         tau_h = self.hand_torque if hand is not None else 0.0
-        # state
-        q = self.q
-        v = self.qd
+        # state: (q, v) is the body friction acts on; (ql, vl) the link of a compliant gear
+        ql = self.q
+        vl = self.qd
+        q = self.qm if comp_on else ql
+        v = self.vm if comp_on else vl
         qdd = self.qdd
+        tau_s = 0.0
         i = self.i
         integ = self.integ
         pe = self.pos_est
@@ -282,23 +310,41 @@ class JointPhysics:
             acc_i2 += i * i
             # --- torques at the link, other than friction
             tau = ktn * i
-            tau_g = mgl * sin(q - zero) if gravity_on else 0.0
-            tau -= tau_g
+            if comp_on:
+                # gear mesh: a stiff spring with a dead zone (backlash) between motor and link
+                dq = q - ql
+                if dq > half_b:
+                    tau_s = k_gear * (dq - half_b) + c_gear * (v - vl)
+                elif dq < -half_b:
+                    tau_s = k_gear * (dq + half_b) + c_gear * (v - vl)
+                else:
+                    tau_s = 0.0
+                qx = ql
+                vx = vl
+            else:
+                qx = q
+                vx = v
+            tau_g = mgl * sin(qx - zero) if gravity_on else 0.0
             if hand is not None:
-                tau_h = hand(t_hand, q, v)
+                tau_h = hand(t_hand, qx, vx)
                 t_hand += dt
-                tau += tau_h
                 if tau_h > hand_peak:
                     hand_peak = tau_h
                 elif -tau_h > hand_peak:
                     hand_peak = -tau_h
+            if comp_on:
+                tau -= tau_s
+                vl += dt * (tau_s - tau_g + tau_h) * inv_jl
+                ql += dt * vl
+            else:
+                tau += tau_h - tau_g
             if cogging_on:
                 thm = ratio * q
                 for a, h, ph in cogging:
                     tau += a * sin(h * thm + ph)
             if need_trans:
                 # torque carried by the gear teeth: what the link needs beyond the hand's share
-                tau_t = j_link * qdd + tau_g - tau_h
+                tau_t = tau_s if comp_on else j_link * qdd + tau_g - tau_h
                 if ripple_on:
                     wq = r_order * q
                     tau += tau_t * (r_cos * cos(wq) + r_sin * sin(wq))
@@ -369,8 +415,14 @@ class JointPhysics:
             pe += pll_kp * d
             ve += pll_ki * d
 
-        self.q = q
-        self.qd = v
+        if comp_on:
+            self.q = ql
+            self.qd = vl
+        else:
+            self.q = q
+            self.qd = v
+        self.qm = q
+        self.vm = v
         self.qdd = qdd
         self.i = i
         self.integ = integ if bridge == 1 else 0.0
@@ -394,9 +446,10 @@ class JointPhysics:
     # --- what the drive reads ----------------------------------------------------------------
     @property
     def position_measured(self) -> float:
-        """Encoder position [rad at the link], quantised to counts."""
+        """Encoder position [rad at the link], quantised to counts. The encoder sits on the
+        motor, so a compliant gear's wind-up and backlash are invisible to it."""
         cnt = self.p.encoder_cpr * self.p.gear_ratio / (2.0 * math.pi)
-        return math.floor(self.q * cnt) / cnt
+        return math.floor(self.qm * cnt) / cnt
 
     def take_mean_current(self) -> float:
         """Mean Hall current since the last call (the drive's reported current)."""

@@ -39,6 +39,10 @@ EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
     # extra friction only while moving against gravity (v·g > 0): seed 001's τ_fg, physically
     # the tooth load of lifting; c·tanh(v / v_reg) + b·v with the Coulomb v_reg
     "lifting_friction": {"coulomb_Nm": 1.0, "viscous_Nms": 1.0},
+    # a two-mass gear: motor and link joined by a stiff spring-damper with a dead zone
+    # (backlash, full width). Friction and the brake act on the motor side, gravity and the hand
+    # on the link; the encoder is on the motor, so it does not see the wind-up
+    "gear_compliance": {"stiffness_Nm_rad": 4.0e4, "damping_Nms_rad": 20.0, "backlash_rad": 3e-4},
     # Σ a_k·sin(h_k·θm + φ_k), θm = N·q the motor angle; a_k in N·m at the motor
     "cogging": {"amplitudes_Nm": [0.002], "harmonics": [24.0], "phases_rad": [0.0]},
     # grease thins as the winding warms: F(T) = F0·(1 − k·(T − T0))
