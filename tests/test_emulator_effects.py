@@ -332,3 +332,18 @@ def test_gear_compliance_winds_up_under_gravity_and_the_motor_encoder_cannot_see
         enc = rig.latest[("Encoder", 1)]["position"]
         assert enc == pytest.approx(j.physics.qm, abs=1e-5)
         assert abs(enc - j.q) > 4e-4  # the encoder reads the motor, not the sagging link
+
+
+@pytest.mark.parametrize("current", [1.0, -1.0])
+def test_nonlinear_viscous_adds_odd_powers_of_speed(current: float) -> None:
+    base = TEO.only_effects("coulomb", "viscous")
+    sc = base.with_effects(nonlinear_viscous={"quadratic_Nms2_rad2": 2.0, "cubic_Nms3_rad3": 1.0})
+    tau = current * sc.truth()["kt_link"]
+
+    def law(v: float) -> float:
+        return _cv(sc, v) + 2.0 * abs(v) * v + 1.0 * v**3 - tau
+
+    v_on, _ = steady_velocity(sc, current)
+    v_off, _ = steady_velocity(base, current)
+    assert v_on == pytest.approx(brentq(law, -5, 5), rel=0.01)
+    assert abs(v_on) < 0.9 * abs(v_off)

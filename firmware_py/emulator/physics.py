@@ -137,6 +137,10 @@ class JointPhysics:
         self.hs_knee = float(hs["knee_rad_s"]) if hs else 1.0
         self.hs_gain = float(hs["gain_Nm"]) if hs else 0.0
         self.hs_exp = float(hs["exponent"]) if hs else 2.0
+        nv = e.get("nonlinear_viscous")
+        self.nv_on = nv is not None
+        self.nv_c2 = float(nv["quadratic_Nms2_rad2"]) if nv else 0.0
+        self.nv_c3 = float(nv["cubic_Nms3_rad3"]) if nv else 0.0
         fcv = e.get("friction_curve")
         self.curve_on = fcv is not None
         self.curve = [float(x) for x in fcv["coefs_A"]] if fcv else [0.0, 0.0, 0.0, 0.0]
@@ -238,6 +242,9 @@ class JointPhysics:
         hs_gain = self.hs_gain
         hs_exp = self.hs_exp
         inv_knee = 1.0 / hs_knee
+        nv_on = self.nv_on
+        nv_c2 = self.nv_c2 * kv
+        nv_c3 = self.nv_c3 * kv
         curve_on = self.curve_on
         c1, c2, c3, c4 = self.curve
         cx = self.curve_x_per_rad_s
@@ -372,6 +379,10 @@ class JointPhysics:
                 extra = hs_gain * r**hs_exp
                 F += extra if v > 0.0 else -extra
                 dF += hs_gain * hs_exp * r ** (hs_exp - 1.0) * inv_knee
+            if nv_on:
+                # odd powers only: |v|·v and v³ (v² would be even, not friction)
+                F += (nv_c2 * av + nv_c3 * v * v) * v
+                dF += 2.0 * nv_c2 * av + 3.0 * nv_c3 * v * v
             if curve_on:
                 x = av * cx
                 fcurve = csc * (((c1 * x + c2) * x + c3) * x + c4)

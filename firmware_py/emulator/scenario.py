@@ -49,6 +49,8 @@ EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
     "temperature": {"k_coulomb_per_K": 0.004, "k_viscous_per_K": 0.008, "reference_C": 25.0},
     # past the knee, churning losses: extra = gain·((|v| − knee)/knee)^exponent, odd in v
     "high_speed": {"knee_rad_s": 0.55, "gain_Nm": 3.0, "exponent": 2.0},
+    # grease shear growing faster than linear at every speed: c2·|v|·v + c3·v³ (odd in v)
+    "nonlinear_viscous": {"quadratic_Nms2_rad2": 2.0, "cubic_Nms3_rad3": 0.0},
     # a measured friction current vs speed (seed 000 eq. 18): I = p1·x³ + p2·x² + p3·x + p4,
     # x = |link speed in r/min| / speed_unit_rpm; torque = Kt·N·I·scale_dir·tanh(v / v_reg)
     "friction_curve": {
