@@ -111,8 +111,8 @@ def torque_steps(
     r: Range,
     *,
     seconds: float = 3.0,
-    rest_s: float = 0.5,
-    approach_speed: float = 0.5,
+    rest_s: float = 0.3,
+    approach_speed: float = 1.0,
     accel: float = 4.0,
     brake_margin: float = math.radians(8.0),
 ) -> list[Segment]:

@@ -158,7 +158,7 @@ class Push(Segment):
         return Reference(self.name, math.nan, 0.0, current=self.current)
 
     def done(self, tau: float, q: float, qd: float) -> bool:
-        if (q >= self.q_stop_hi and qd > 0) or (q <= self.q_stop_lo and qd < 0):
+        if (self.current > 0 and q >= self.q_stop_hi) or (self.current < 0 and q <= self.q_stop_lo):
             self.stopped_by_limit = True
             return True
         return tau >= self.seconds

@@ -22,6 +22,8 @@ from firmware_py.model import AgainstGravity, Coulomb, JointModel, Viscous, fit
 DEG = math.pi / 180
 _PUSH = re.compile(r"^step(?P<k>\d+)-push@(?P<i>[-+0-9.]+)A$")
 MOVED_DEG = 1.0  # a step that moved less than this did not break loose
+CREEP_DEG_S = 3.0  # slower than this is creep at breakaway, where stiction and the
+# feed-forward's small gravity error dominate: not a friction-vs-speed point
 STABLE_REL = 0.03  # the last fifth's mean within 3% of the fifth before: stabilised
 STABLE_ABS = 0.005  # rad/s
 
@@ -40,15 +42,19 @@ def step_velocities(s: Samples) -> list[StepVelocity]:
     """One entry per push phase, in the order recorded."""
     t, q, qd = s["t"], s["q"], s["qd"]
     out = []
-    for label, a, b in phase_runs(s["phase"]):
-        m = _PUSH.match(label)
-        if not m or b - a < 10:
-            continue
+    runs = [
+        (m, a, b) for lab, a, b in phase_runs(s["phase"]) if (m := _PUSH.match(lab)) and b - a >= 10
+    ]
+    longest = max((float(t[b - 1] - t[a]) for _, a, b in runs), default=0.0)
+    for m, a, b in runs:
         k, c = int(m["k"]), float(m["i"])
         dur = float(t[b - 1] - t[a])
         moved = abs(q[b - 1] - q[a]) / DEG
         if moved < MOVED_DEG:
             out.append(StepVelocity(k, c, 0.0, float(q[b - 1]), "did not move", dur))
+            continue
+        if abs(float(np.mean(qd[b - max((b - a) // 5, 3) : b]))) < CREEP_DEG_S * DEG:
+            out.append(StepVelocity(k, c, float(qd[b - 1]), float(q[b - 1]), "creep", dur))
             continue
         n = b - a
         f = max(n // 5, 3)
@@ -57,11 +63,11 @@ def step_velocities(s: Samples) -> list[StepVelocity]:
         if abs(v_last - v_before) <= max(STABLE_REL * abs(v_last), STABLE_ABS):
             out.append(StepVelocity(k, c, v_last, float(np.mean(q[last])), "stabilised", dur))
         else:
+            # still rising: stopped by the range end (the push ended early), or out of time
+            how = "before limit" if dur < 0.98 * longest else "not settled"
             tail = slice(b - max(n // 20, 3), b)
             out.append(
-                StepVelocity(
-                    k, c, float(np.mean(qd[tail])), float(np.mean(q[tail])), "before limit", dur
-                )
+                StepVelocity(k, c, float(np.mean(qd[tail])), float(np.mean(q[tail])), how, dur)
             )
     return out
 
@@ -108,25 +114,33 @@ def analyse_torque_steps(s: Samples, gravity: JointModel | None = None) -> Proce
         fmt="{:9.3f}",
     )
     res = ProcedureResult("torque-steps", tables=[table])
-    moving = [p for p in steps if p.how != "did not move"]
-    still = [p for p in steps if p.how == "did not move"]
+    moving = [p for p in steps if p.how not in ("did not move", "creep")]
+    still = [p for p in steps if p.how in ("did not move", "creep")]
     if still:
         res.notes.append(
-            "below breakaway, left out: " + ", ".join(f"{p.current:+.3f} A" for p in still)
+            "at or below breakaway (no motion, or creep under 3 °/s), left out: "
+            + ", ".join(f"{p.current:+.3f} A" for p in still)
         )
-    if any(p.how == "before limit" for p in moving):
-        res.notes.append(
-            "some velocities were still rising when the joint reached its range end: they are "
-            "the velocity reached before the limit, which steepens the slope (seed 001, §3.2)"
-        )
+    used: list[StepVelocity] = []
     for sign in (1, -1):
-        cf = _direction_fit([p for p in moving if p.velocity * sign > 0], sign)
+        side = [p for p in moving if p.velocity * sign > 0]
+        stable = [p for p in side if p.how == "stabilised"]
+        if len(stable) >= 3:
+            side = stable
+        elif any(p.how != "stabilised" for p in side):
+            res.notes.append(
+                f"q̇ {'>' if sign > 0 else '<'} 0: fewer than 3 stabilised steps, so velocities "
+                "reached before the limit (or still rising) are used: they steepen the slope "
+                "(seed 001, §3.2); longer range or smaller currents would help"
+            )
+        used += side
+        cf = _direction_fit(side, sign)
         if cf is None:
             res.notes.append(f"too few moving steps with q̇ {'>' if sign > 0 else '<'} 0 to fit")
         else:
             res.fits.append(cf)
-    if len(moving) >= 6:
-        res.fits.append(_symmetric_fit(moving, gravity))
+    if len(used) >= 6:
+        res.fits.append(_symmetric_fit(used, gravity))
     res.extra = {
         "steps": [
             {"current_A": p.current, "velocity_rad_s": p.velocity, "q_rad": p.q, "taken": p.how}
