@@ -1,0 +1,151 @@
+"""Fit a compensation model to recorded data by linear least squares over the terms' regressors.
+
+DATA is one or more sample CSVs (t, joint, q, qd, i; optional qdd, temp, i_cmd, phase), as
+`firmware-py identify` writes them, or candump captures (.log, .asc, .blf) decoded with the DBC.
+The terms come from --terms (comma-separated effect names; `coulomb_directional` fits c+ and c−
+apart) or from an existing model file (--model). When a term needs qdd and the data has none,
+it is estimated with the zero-phase filter. Nonlinear shape parameters (a Stribeck velocity) are
+found by a bounded search.
+
+The report gives every parameter with its standard error, SSE, R², RMS residual, the condition
+number of the regressor, a held-out RMS over 5 contiguous time blocks, and a plain-words warning
+when the data cannot separate two terms. --out writes a versioned TOML model file that records
+the data it was fitted on; if the file exists, the joint is replaced and a version is appended
+to its history.
+
+Examples:
+  firmware-py fit runs/oscillate.csv --terms gravity,offset,coulomb_directional --out model.toml
+  firmware-py fit runs/excite.csv runs/excite2.log --terms offset,gravity,coulomb,viscous \\
+      --joint 1 --out model.toml --json fit.json
+  firmware-py fit runs/excite.csv --model model.toml --out model.toml   # refit the same terms
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from firmware_py.data import DataError, Samples
+from firmware_py.model import JointModel, ModelFile, ModelFileError, fit, make_term
+from firmware_py.model.terms import TERM_TYPES, Coulomb, Term
+
+ALIASES = {"coulomb_directional": lambda: Coulomb(directional=True)}
+HELD_OUT_BLOCKS = 5
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", nargs="+", type=Path, help="sample CSV or capture (.log/.asc/.blf)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--terms", help="comma-separated effects, e.g. offset,gravity,coulomb,viscous")
+    g.add_argument("--model", type=Path, help="take the terms (and shapes) from this model file")
+    p.add_argument("--joint", type=int, help="joint (node); needed if the data has several")
+    p.add_argument("--out", type=Path, required=True, help="model file to write (TOML)")
+    p.add_argument("--json", type=Path, help="also write the fit report as JSON")
+    p.add_argument("--note", default="", help="a note for the version history")
+
+
+def parse_terms(text: str) -> list[Term]:
+    """Effect names to fresh terms; an unknown name raises with the known ones."""
+    out: list[Term] = []
+    for name in (n.strip() for n in text.split(",")):
+        if not name:
+            continue
+        if name in ALIASES:
+            out.append(ALIASES[name]())
+        elif name in TERM_TYPES:
+            out.append(make_term(name))
+        else:
+            known = ", ".join(sorted([*TERM_TYPES, *ALIASES]))
+            raise ValueError(f"unknown term {name!r}; known: {known}")
+    if not out:
+        raise ValueError("--terms is empty")
+    return out
+
+
+def load_data(paths: list[Path], joint: int | None) -> tuple[Samples, int]:
+    from firmware_py.data.capture import read_samples
+
+    parts = [read_samples(p) for p in paths]
+    joints = sorted({j for s in parts for j in s.joints})
+    if joint is None:
+        if len(joints) != 1:
+            raise DataError(f"the data has joints {joints}: say which with --joint")
+        joint = joints[0]
+    parts = [s.joint(joint) for s in parts if joint in s.joints]
+    if not parts:
+        raise DataError(f"no samples of joint {joint} in {', '.join(map(str, paths))}")
+    names = set.intersection(*(set(s.columns) for s in parts))
+    cols = {k: np.concatenate([s[k] for s in parts]) for k in names}
+    notes = [n for s in parts for n in s.notes]
+    return Samples(cols, ", ".join(map(str, paths)), notes), joint
+
+
+def state_for(model: JointModel, s: Samples) -> dict[str, np.ndarray]:
+    """The model's input from the data, estimating qdd per file segment when it is missing."""
+    st = s.state()
+    needs = {n for t in model.terms for n in t.needs}
+    if "qdd" in needs and "qdd" not in st:
+        from firmware_py.data.derivative import acceleration
+
+        st["qdd"] = acceleration(s["t"], s["qd"])
+    if "temp" in needs and "temp" not in st:
+        raise DataError("a temperature term needs the temp column, which the data lacks")
+    return st
+
+
+def held_out_rms(model: JointModel, st: dict[str, np.ndarray], y: np.ndarray) -> float:
+    """RMS over contiguous time blocks, each predicted by a fit on the others."""
+    n = len(y)
+    if n < 10 * HELD_OUT_BLOCKS:
+        return math.nan
+    edges = np.linspace(0, n, HELD_OUT_BLOCKS + 1).astype(int)
+    sq = 0.0
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        train = np.ones(n, bool)
+        train[a:b] = False
+        m = model.copy()
+        fit(m, {k: v[train] for k, v in st.items()}, y[train], search=False)
+        r = y[a:b] - m.predict({k: v[a:b] for k, v in st.items()})
+        sq += float(r @ r)
+    return math.sqrt(sq / n)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        samples, joint = load_data(args.data, args.joint)
+        if args.terms:
+            model = JointModel(parse_terms(args.terms))
+        else:
+            model = ModelFile.load(args.model).joint(args.joint).copy()
+        st = state_for(model, samples)
+        y = samples["i"]
+        result = fit(model, st, y)
+        heldout = held_out_rms(model, st, y)
+    except (DataError, ModelFileError, ValueError) as e:
+        print(f"firmware-py fit: {e}", file=sys.stderr)
+        return 1
+    print(f"joint {joint}: {len(y)} samples from {samples.source}")
+    for n in samples.notes:
+        print(f"data: {n}")
+    print(result.table())
+    print(f"held-out RMS ({HELD_OUT_BLOCKS} contiguous blocks) = {heldout:.4g} A")
+    try:
+        mf = ModelFile.load(args.out) if args.out.exists() else ModelFile()
+    except ModelFileError as e:
+        print(f"firmware-py fit: {e}", file=sys.stderr)
+        return 1
+    mf.joints[joint] = model
+    note = args.note or f"fit {', '.join(model.effects)} by least squares"
+    ho = heldout if math.isfinite(heldout) else None
+    v = mf.record(joint, note, data=[str(p) for p in args.data], heldout_rms_A=ho)
+    mf.save(args.out)
+    print(f"model: {args.out} (version {v.version})")
+    if args.json:
+        doc = {"joint": joint, **result.as_json(), "heldout_rms_A": ho, "version": v.version}
+        args.json.write_text(json.dumps(doc, indent=2) + "\n")
+    return 0
