@@ -44,8 +44,17 @@ def experiment_limits(
 
 
 def _trips(loop: ControlLoop) -> list[str]:
-    trip = getattr(loop.safety, "trip", None)
-    return [str(trip)] if trip else []
+    trip = loop.safety.latched
+    return [f"{trip.reason.name}: {trip.detail}"] if trip else []
+
+
+def stop_on_trip(loop: ControlLoop, source: ExperimentSource) -> bool:
+    """An e-stop latched in the loop ends the experiment (it is not resumed after a clear)."""
+    trip = loop.safety.latched
+    if trip is not None:
+        source.abort(f"e-stop latched ({trip.reason.name}: {trip.detail})")
+        return True
+    return False
 
 
 def run_sim(
@@ -67,7 +76,7 @@ def run_sim(
     def on_cycle(k: int, t: float, loop: ControlLoop, emu: object) -> bool:
         if progress is not None and k % every == 0:
             progress(source.elapsed, planned)
-        return False
+        return stop_on_trip(loop, source)
 
     run_lockstep(
         scenario,  # type: ignore[arg-type]
@@ -107,6 +116,7 @@ def run_live(
 
     def after_cycle() -> None:
         state["k"] += 1
+        stop_on_trip(loop, source)
         if progress is not None and state["k"] % max(1, round(config.rate_hz / 10)) == 0:
             progress(source.elapsed, planned)
         if source.finished(0.0) and not state["ramping"]:

@@ -22,6 +22,7 @@ from firmware_py.identification.segments import CCW, CW, Move, Push, Segment, pl
 from firmware_py.protocol import DriveState
 
 Feedforward = Callable[[float, float], float]  # (q, qd) -> current [A]
+PAUSE_CYCLES = 5  # a gap this long between calls means the loop was stopped
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,9 @@ class ExperimentSource:
                 f"joint {self.node} at {math.degrees(j.q):.1f}° left its range "
                 f"[{math.degrees(self.range.q_min):.1f}°, {math.degrees(self.range.q_max):.1f}°]"
             )
+        if self._t_last is not None and t - self._t_last > PAUSE_CYCLES * self.dt_default:
+            # the loop stopped calling (an e-stop, a fault): the PI state and the plan are stale
+            return self._abort(f"the loop paused for {t - self._t_last:.3f} s (e-stop or fault)")
         if self._t0 is None:
             self._t0 = t
             self._advance(t, j.q, j.q)
@@ -176,9 +180,14 @@ class ExperimentSource:
         r["temp"].append(j.temp if math.isfinite(j.temp) else math.nan)
         self._phases.append(phase)
 
+    def abort(self, why: str) -> None:
+        """Stop for good (the runner calls this when the loop latches an e-stop)."""
+        if not self._done:
+            self.aborted = why
+            self._done = True
+
     def _abort(self, why: str) -> dict[int, float]:
-        self.aborted = why
-        self._done = True
+        self.abort(why)
         return {self.node: 0.0}
 
     def samples(self) -> Samples:
