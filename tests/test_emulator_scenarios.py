@@ -134,7 +134,7 @@ def test_realtime_mode_follows_the_wall_clock_and_its_watchdog_is_exact() -> Non
     ch = f"rt-{os.getpid()}"
     emu_bus = can.Bus(interface="virtual", channel=ch)
     ctl = can.Bus(interface="virtual", channel=ch)
-    node = EmulatorNode(emu_bus, sc, nodes=[1, 2])
+    node = EmulatorNode(emu_bus, sc, nodes=[1, 2], trace=True)
     stop = threading.Event()
     th = threading.Thread(target=node.run_realtime, args=(stop,), daemon=True)
     th.start()
@@ -158,6 +158,8 @@ def test_realtime_mode_follows_the_wall_clock_and_its_watchdog_is_exact() -> Non
     assert not th.is_alive()
     assert got > 50  # feedback flowed while the controller was talking
     assert node.time > 0.3
+    # the latency trace paired setpoints with the feedback that went out before them
+    assert 0 < len(node.latencies_s) <= 200 and min(node.latencies_s) >= 0.0
     for j in node.joints:
         assert j.drive.state is DriveState.TIMEOUT
         (fired,) = j.event_substeps("timeout")

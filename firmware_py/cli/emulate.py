@@ -16,7 +16,9 @@ examples:
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import os
 import signal
 import sys
 import threading
@@ -64,6 +66,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="EFFECT.PARAM=VALUE",
         help="set an effect parameter (also switches the effect on)",
+    )
+    p.add_argument(
+        "--latency",
+        action="store_true",
+        help="measure feedback-out to next-setpoint-in per joint, on this process's clock",
+    )
+    p.add_argument(
+        "--rt", action="store_true", help="SCHED_FIFO (priority 50) and no GC while running"
     )
     p.add_argument("--list", action="store_true", help="list scenarios and effects, then exit")
     p.add_argument("--json", action="store_true", help="print the final summary as JSON")
@@ -143,6 +153,29 @@ def _list() -> None:
         print(f"  off: {', '.join(off)}")
 
 
+def latency_summary(lat_s: list[float]) -> dict[str, float]:
+    """p50/p99/max in µs of feedback-out -> next-setpoint-in (the loop's end-to-end latency)."""
+    if not lat_s:
+        return {"n": 0}
+    xs = sorted(lat_s)
+
+    def pct(p: float) -> float:
+        return 1e6 * xs[min(len(xs) - 1, int(p / 100 * len(xs)))]
+
+    return {"n": len(xs), "p50_us": pct(50), "p99_us": pct(99), "max_us": 1e6 * xs[-1]}
+
+
+def request_realtime(priority: int = 50) -> list[str]:
+    """SCHED_FIFO and the GC off; returns what could not be had (said, never silent)."""
+    missing = []
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as e:
+        missing.append(f"SCHED_FIFO ({e})")
+    gc.disable()
+    return missing
+
+
 def run(args: argparse.Namespace) -> int:
     if args.list:
         _list()
@@ -182,13 +215,16 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     stop = threading.Event()
+    if args.rt:
+        for m in request_realtime():
+            print(f"warning: --rt could not get {m}", file=sys.stderr)
 
     def _stop(_sig: int, _frm: object) -> None:
         stop.set()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        node = EmulatorNode(bus, sc, nodes=nodes, seed=args.seed)
+        node = EmulatorNode(bus, sc, nodes=nodes, seed=args.seed, trace=args.latency)
         print(
             f"emulating {sc.name} on nodes {nodes} over {args.interface} {args.channel}; "
             f"effects: {', '.join(sc.effects)}; Ctrl-C to stop",
@@ -200,8 +236,11 @@ def run(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         bus.shutdown()
+        gc.enable()
     summary = {"scenario": sc.name, "sim_time_s": node.time, **timing, "joints": node.summary()}
     summary["bus"] = node.counters
+    if args.latency:
+        summary["latency"] = latency_summary(node.latencies_s)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -210,6 +249,12 @@ def run(args: argparse.Namespace) -> int:
             f"frames sent {node.counters['sent']}, received {node.counters['received']}",
             file=sys.stderr,
         )
+        if "feedback_late_p99_us" in timing:
+            print(
+                "  feedback lateness p50 {feedback_late_p50_us:.0f} µs, p99 "
+                "{feedback_late_p99_us:.0f} µs, max {feedback_late_max_us:.0f} µs".format(**timing),
+                file=sys.stderr,
+            )
         for j in summary["joints"]:
             print(
                 f"  node {j['node']}: {j['state']:<8} q={j['q']:+.4f} rad "

@@ -218,6 +218,7 @@ class EmulatorNode:
         nodes: Sequence[int] | None = None,
         seed: int = 0,
         codec: Codec | None = None,
+        trace: bool = False,
     ) -> None:
         self.bus = bus
         self.scenario = scenario
@@ -234,6 +235,11 @@ class EmulatorNode:
         c = self.codec
         self._setpoint_ids = {c.frame_id(FrameKind.SETPOINT, j.node): j for j in self.joints}
         self._command_ids = {c.frame_id(FrameKind.COMMAND, j.node): j for j in self.joints}
+        self._encoder_ids = {c.frame_id(FrameKind.ENCODER, j.node): j.node for j in self.joints}
+        # latency trace (wall clock, this process): feedback leaving -> the next setpoint arriving
+        self.trace = trace
+        self.latencies_s: list[float] = []
+        self._fb_sent: dict[int, float] = {}
         self._estop_id = c.frame_id(FrameKind.ESTOP)
         self._sync_id = c.frame_id(FrameKind.SYNC)
         self.substeps = 0
@@ -280,6 +286,8 @@ class EmulatorNode:
         now = self.substeps
         j = self._setpoint_ids.get(aid)
         if j is not None:
+            if self.trace and j.node in self._fb_sent:
+                self.latencies_s.append(time.perf_counter() - self._fb_sent.pop(j.node))
             j._now = now
             try:
                 kind, _, v = self.codec.decode(aid, bytes(msg.data))
@@ -352,8 +360,9 @@ class EmulatorNode:
             j.advance_to(now, end)
         self.substeps = end
 
-    def flush(self) -> int:
-        """Send queued frames in time order (then ID order, as arbitration would)."""
+    def flush(self, late: list[float] | None = None, wall_of_sim: float = 0.0) -> int:
+        """Send queued frames in time order (then ID order, as arbitration would). In real time,
+        ``late`` collects how long after its due time each feedback frame left [s]."""
         out: list[tuple[int, int, can.Message]] = []
         for j in self.joints:
             if j.outbox:
@@ -363,10 +372,16 @@ class EmulatorNode:
             return 0
         out.sort(key=lambda x: (x[0], x[1]))
         send = self.bus.send
-        for _, _, msg in out:
+        trace = self.trace
+        for _, aid, msg in out:
             try:
                 send(msg)
                 self.counters["sent"] += 1
+                if aid in self._encoder_ids:
+                    if trace:
+                        self._fb_sent[self._encoder_ids[aid]] = time.perf_counter()
+                    if late is not None:
+                        late.append(time.perf_counter() - wall_of_sim - msg.timestamp)
             except (can.CanError, OSError):
                 self.counters["send_errors"] += 1
         return len(out)
@@ -394,13 +409,15 @@ class EmulatorNode:
         """Real time: physics follows the wall clock, each frame is applied when it arrives.
 
         If the process falls more than ``max_lag`` behind (a stall), the emulator skips ahead
-        rather than racing to catch up, and counts the skipped time. Returns timing figures.
+        rather than racing to catch up, and counts the skipped time. Returns timing figures,
+        including how late feedback frames left (p50/p99/max, µs, on this process's clock).
         """
         f = self.substep_hz
         wall0 = time.perf_counter()
         sim0 = self.time
         skipped = 0.0
         loops = 0
+        late: list[float] = []
         while not stop_event.is_set():
             elapsed = time.perf_counter() - wall0
             if duration is not None and elapsed >= duration:
@@ -410,7 +427,7 @@ class EmulatorNode:
                 skipped += target - self.time - max_lag
                 target = sim0 + elapsed - skipped
             self.advance_to_substep(int(target * f))
-            self.flush()
+            self.flush(late, wall0 - sim0 + skipped)
             loops += 1
             wait = self._next_due() - target
             msg = self._recv(min(max(wait, 0.0), 0.001))
@@ -419,9 +436,15 @@ class EmulatorNode:
                 self.advance_to_substep(int((sim0 + elapsed - skipped) * f))
                 self.handle(msg)
                 msg = self._recv(0.0)
-            self.flush()
+            self.flush(late, wall0 - sim0 + skipped)
         self._target = self.time
-        return {"wall_s": time.perf_counter() - wall0, "skipped_s": skipped, "loops": loops}
+        out = {"wall_s": time.perf_counter() - wall0, "skipped_s": skipped, "loops": loops}
+        if late:
+            late.sort()
+            for name, p in (("p50", 0.5), ("p99", 0.99)):
+                out[f"feedback_late_{name}_us"] = 1e6 * late[min(len(late) - 1, int(p * len(late)))]
+            out["feedback_late_max_us"] = 1e6 * late[-1]
+        return out
 
     def _next_due(self) -> float:
         due = math.inf

@@ -248,8 +248,8 @@ class JointPhysics:
         curve_on = self.curve_on
         c1, c2, c3, c4 = self.curve
         cx = self.curve_x_per_rad_s
-        csp = self.curve_scale_pos * ktn
-        csn = self.curve_scale_neg * ktn
+        csp = self.curve_scale_pos * ktn * kc
+        csn = self.curve_scale_neg * ktn * kc
         inv_cvreg = 1.0 / self.curve_v_reg
         brake_t = p.brake_torque_Nm
         hand = self.hand
