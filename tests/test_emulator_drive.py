@@ -309,3 +309,20 @@ def test_overtemperature_faults_and_clears_only_once_cooled() -> None:
         rig.command(1, DriveCommand.CLEAR_FAULT)
         rig.step(0.001)
         assert j.drive.state is DriveState.DISABLED
+
+
+def test_timeout_action_set_by_command_and_bad_command_values_are_counted() -> None:
+    sc = load_scenario("teo_shoulder").only_effects("gravity").replace_joint(q_init_rad=LIFTED)
+    with Rig(sc) as rig:
+        j = rig.node.joints[0]
+        rig.command(1, DriveCommand.SET_TIMEOUT_ACTION, TimeoutAction.COAST)
+        for bad in ((DriveCommand.SET_TIMEOUT_ACTION, 7), (DriveCommand.SET_WATCHDOG_MS, 0)):
+            rig.command(1, *bad)
+        rig.step(0.001)
+        assert j.drive.counters["frame_errors"] == 2
+        assert j.drive.timeout_action is TimeoutAction.COAST and j.drive.watchdog_ms == 20.0
+        rig.run(0.05, current=_hold_current(rig))
+        rig.run(0.3)
+        assert j.drive.state is DriveState.TIMEOUT and not j.brake_engaged
+        assert j.q < LIFTED - 0.1  # coasting: it falls
+        assert rig.latest[("Status", 1)]["timeout_action"] == TimeoutAction.COAST
