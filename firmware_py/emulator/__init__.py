@@ -2,6 +2,19 @@
 
 The emulator stands in for the hardware, so it shares only ``firmware_py.protocol`` with the
 rest of the project; every effect is simulated physically here, never borrowed from the model.
+
+    sc = load_scenario("teo_shoulder").with_effects(stribeck={"fs_Nm": 8.0})
+    node = EmulatorNode(bus, sc, nodes=[1, 2, 3], seed=0)
+    node.step(0.001)                  # lock-step: drain, 10 kHz sub-steps, send what fell due
+    node.joints[0].q, node.joints[0].drive.state, node.joints[0].events
+
+Conventions: q is the link angle [rad], positive lifts; the link hangs at ``zero_angle_rad``.
+Every effect parameter is a link-side torque in N·m (per rad/s for slopes) unless its name says
+otherwise (cogging amplitudes are at the motor). Effects: gravity, coulomb, viscous, stribeck,
+load_friction, gear_ripple, lifting_friction, gear_compliance, cogging, temperature,
+high_speed, nonlinear_viscous, friction_curve (see ``EFFECT_DEFAULTS``). ``Scenario.truth()``
+gives the true parameters; ``Rig`` is a lock-step test bench with a raw setpoint sender.
+The drive's state machine and its contract with the daemon are in ``drive``.
 """
 
 from firmware_py.emulator.drive import DriveFirmware
