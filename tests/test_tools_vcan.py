@@ -56,7 +56,8 @@ class _Reader:
             self.lines.append(line.rstrip("\n"))
 
     def has_probe(self) -> bool:
-        return any(f" {PROBE_ID:03X}#" in ln for ln in list(self.lines))
+        marks = (f" {PROBE_ID:03X}#", f" {PROBE_ID:03X}   [")  # -L or default layout
+        return any(m in ln for ln in list(self.lines) for m in marks)
 
 
 def _send_traffic(bus: can.BusABC) -> int:
@@ -95,7 +96,10 @@ def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
     idle = ["-T", "4000"]
     candump = subprocess.Popen(["candump", "-L", *idle, "vcan0"], stdout=subprocess.PIPE, text=True)
     ours = subprocess.Popen(
-        [sys.executable, str(DUMP), "-L", *idle, "vcan0"], stdout=subprocess.PIPE, text=True
+        [sys.executable, str(DUMP), "-L", *idle, "vcan0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     readers = [_Reader(candump), _Reader(ours)]
     bus = can.Bus(interface="socketcan", channel="vcan0")
@@ -111,6 +115,9 @@ def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
         bus.shutdown()
     assert candump.wait(timeout=120) == 0
     assert ours.wait(timeout=120) == 0
+    assert ours.stderr is not None
+    drops = ours.stderr.read()
+    assert "DROPCOUNT" not in drops, drops
     for r in readers:
         r.thread.join(timeout=10)
 
@@ -191,3 +198,42 @@ def test_fw_monitor_beside_live_socketcan_traffic() -> None:
         assert j["crc_errors"] == {"drive": 0, "seen": 0}
         assert j["counter_errors"] == {"drive": 0, "seen": 0}
     assert snap["bus"]["unknown_frames"] == 0 and snap["bus"]["load"] > 0
+
+
+def test_fw_dump_any_interface_equals_candump() -> None:
+    """Default layout on ``any``: interface names, 29-bit IDs and candump's re-indentation."""
+    _vcan0_or_skip()
+    idle = ["-T", "4000"]
+    procs = [
+        subprocess.Popen(["candump", *idle, "any"], stdout=subprocess.PIPE, text=True),
+        subprocess.Popen(
+            [sys.executable, str(DUMP), *idle, "any"], stdout=subprocess.PIPE, text=True
+        ),
+    ]
+    readers = [_Reader(p) for p in procs]
+    buses = [can.Bus(interface="socketcan", channel=c) for c in ("vcan0", "vcan1")]
+    try:
+        deadline = time.monotonic() + 120
+        while not all(r.has_probe() for r in readers):
+            assert time.monotonic() < deadline, "the dumps never started listening"
+            probe = can.Message(arbitration_id=PROBE_ID, is_extended_id=False, data=b"\x00")
+            buses[0].send(probe)
+            time.sleep(0.1)
+        codec = default_codec()
+        for k in range(20):
+            buses[0].send(codec.setpoint(1, 0.1 * k, 1, k))
+            ext = can.Message(arbitration_id=0x1234567 + k, is_extended_id=True, data=bytes([k]))
+            buses[1].send(ext)
+            rtr = can.Message(arbitration_id=0x123, is_extended_id=False, is_remote_frame=True)
+            buses[1].send(rtr)
+            time.sleep(0.01)
+    finally:
+        for b in buses:
+            b.shutdown()
+    for p in procs:
+        assert p.wait(timeout=120) == 0
+    for r in readers:
+        r.thread.join(timeout=10)
+    theirs, mine = ([ln for ln in r.lines if f"{PROBE_ID:03X} " not in ln] for r in readers)
+    assert len(theirs) == 60
+    assert mine == theirs

@@ -4,6 +4,7 @@ and one loop that yields frames with exact timestamps until a stop condition."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import select
 import signal
 import socket
@@ -23,6 +24,10 @@ from firmware_py.protocol.candump import timestamp_ns
 INTERFACES = ("virtual", "socketcan", "udp_multicast")
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 _TIMESPEC = struct.Struct("@ll")
+_U32 = struct.Struct("@I")
+SO_RCVBUFFORCE = 33  # Linux socket options Python's socket module does not name
+SO_RXQ_OVFL = 40
+SOCKETCAN_RCVBUF = 4 << 20  # a Python reader stalls longer than candump: queue ~4 MB of frames
 
 
 class ToolParser(argparse.ArgumentParser):
@@ -52,11 +57,13 @@ def add_source_arguments(p: argparse.ArgumentParser, channel_help: str) -> None:
 
 @dataclass(frozen=True)
 class Frame:
-    """A received frame with its timestamp in integer nanoseconds and its channel name."""
+    """A received frame with its timestamp in integer nanoseconds and its channel name;
+    ``dropped`` is the kernel's count of frames this socket lost so far (SocketCAN only)."""
 
     msg: can.Message
     ts_ns: int
     channel: str
+    dropped: int = 0
 
 
 def channel_name(channel: object, default: str) -> str:
@@ -69,10 +76,20 @@ def channel_name(channel: object, default: str) -> str:
 
 
 def open_bus(interface: str, channel: str) -> can.BusABC:
-    """A receive-only python-can bus; raises OSError/CanError with a readable message."""
+    """A receive-only python-can bus; raises OSError/CanError with a readable message. On
+    SocketCAN the receive queue is enlarged and the kernel counts dropped frames for us."""
     if interface == "virtual":
         return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    return can.Bus(interface=interface, channel=channel)
+    bus = can.Bus(interface=interface, channel=channel)
+    sock = getattr(bus, "socket", None)
+    if interface == "socketcan" and isinstance(sock, socket.socket):
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, SOCKETCAN_RCVBUF)  # needs root
+        except OSError:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SOCKETCAN_RCVBUF)  # capped
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+    return bus
 
 
 class _StopFlag:
@@ -87,7 +104,7 @@ class _StopFlag:
                 signal.signal(sig, lambda *_: self.event.set())
 
 
-def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] | None:
+def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int, int] | None:
     """Receive from a SocketcanBus keeping the kernel's nanoseconds exact: python-can's float
     timestamp loses them, and candump's microseconds would then differ once in ~15 frames.
     Under load it costs one system call a frame (it only waits when nothing is queued)."""
@@ -95,7 +112,7 @@ def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] 
     from can.interfaces.socketcan.socketcan import dissect_can_frame
 
     sock: socket.socket = bus.socket  # type: ignore[attr-defined]
-    anc_size = socket.CMSG_SPACE(_TIMESPEC.size)
+    anc_size = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_U32.size)
     try:
         cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, anc_size, socket.MSG_DONTWAIT)
     except BlockingIOError:
@@ -103,11 +120,13 @@ def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] 
         if not ready:
             return None
         cf, anc, msg_flags, addr = sock.recvmsg(CANFD_MTU, anc_size)
-    ts_ns = time.time_ns()
+    ts_ns, dropped = time.time_ns(), 0
     for level, kind, data in anc:
         if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
             sec, nsec = _TIMESPEC.unpack_from(data)
             ts_ns = sec * 1_000_000_000 + nsec
+        elif level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL:
+            (dropped,) = _U32.unpack_from(data)
     can_id, dlc, fd_flags, data = dissect_can_frame(cf)
     extended = bool(can_id & 0x80000000)
     msg = can.Message(
@@ -124,17 +143,18 @@ def _socketcan_recv(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] 
         channel=addr[0] if isinstance(addr, tuple) else addr,
         is_rx=not msg_flags & socket.MSG_DONTROUTE,
     )
-    return msg, ts_ns
+    return msg, ts_ns, dropped
 
 
-def receive(bus: can.BusABC, timeout: float) -> tuple[can.Message, int] | None:
-    """One frame and its timestamp in ns (exact on SocketCAN), or None after ``timeout``."""
+def receive(bus: can.BusABC, timeout: float) -> tuple[can.Message, int, int] | None:
+    """One frame, its timestamp in ns (exact on SocketCAN) and the socket's drop count so
+    far, or None after ``timeout``."""
     if type(bus).__name__ == "SocketcanBus":
         return _socketcan_recv(bus, timeout)
     msg = bus.recv(timeout=max(timeout, 0.0))
     if msg is None:
         return None
-    return msg, (timestamp_ns(msg) if msg.timestamp else time.time_ns())
+    return msg, (timestamp_ns(msg) if msg.timestamp else time.time_ns()), 0
 
 
 def live_frames(
@@ -166,14 +186,14 @@ def live_frames(
             yield None
             continue
         last_rx = time.monotonic()
-        yield Frame(got[0], got[1], channel)
+        yield Frame(*got[:2], channel, got[2])
 
 
 def queued_frames(bus: can.BusABC, channel: str, until_ns: int) -> Iterator[Frame]:
     """Frames already waiting in the receive queue and stamped up to ``until_ns``: a snapshot
     taken by a process that lags behind the traffic still counts every frame of its window."""
     while (got := receive(bus, 0.0)) is not None:
-        yield Frame(got[0], got[1], channel)
+        yield Frame(*got[:2], channel, got[2])
         if got[1] > until_ns:
             return
 

@@ -114,6 +114,13 @@ def select_frames(
             return
 
 
+def _with_rx_channel(fr: Frame | None) -> Frame | None:
+    """On ``any``, each frame carries the interface it arrived on."""
+    if fr is None or not fr.msg.channel:
+        return fr
+    return Frame(fr.msg, fr.ts_ns, str(fr.msg.channel), fr.dropped)
+
+
 def main(
     argv: list[str] | None = None, out: TextIO | None = None, stop: threading.Event | None = None
 ) -> int:
@@ -145,20 +152,33 @@ def main(
             source = (f for f in source if f.channel == name)
         width = 0  # candump pads names to the longest interface; a file has no such list
     else:
+        every = name == "any" and a.interface == "socketcan"  # candump any: all interfaces
         try:
-            bus = open_bus(a.interface, name)
+            bus = open_bus(a.interface, "" if every else name)
         except Exception as e:  # OSError, CanError, ValueError from python-can backends
             return fail(p.prog, f"{a.interface} {name}: {e}")
         source = live_frames(bus, name, a.timeout_ms, stop=stop)
-        width = len(name)
+        if every:
+            source = (_with_rx_channel(f) for f in source)
+        width = 0 if every else len(name)
     fmt = CandumpFormatter(a.timestamp, a.log, a.use_ns, width, a.extra)
     annotator = FrameAnnotator(codec) if (a.decode or a.decode_below) else None
     live = bus is not None
+    dropped = 0
     try:
         for fr in select_frames(source, flt, joints, codec, a.count):
             if fr is None:
                 continue
-            line = fmt.line(fr.msg, fr.ts_ns, fr.channel if a.file is not None else name)
+            if fr.dropped != dropped:  # on stderr: stdout stays exactly candump's stream
+                n = fr.dropped - dropped
+                dropped = fr.dropped
+                print(
+                    f"{p.prog}: DROPCOUNT: dropped {n} CAN frame{'s' if n > 1 else ''} on "
+                    f"'{fr.channel}' socket (total drops {dropped})",
+                    file=sys.stderr,
+                )
+            fmt.width = max(fmt.width, len(fr.channel))  # candump widens as interfaces appear
+            line = fmt.line(fr.msg, fr.ts_ns, fr.channel)
             if annotator is not None:
                 meaning = annotator.annotate(fr.msg).text()
                 line += f"\n\t{meaning}" if a.decode_below else f"  :: {meaning}"
