@@ -10,11 +10,13 @@ import pytest
 
 from firmware_py.emulator import load_scenario
 from firmware_py.identification.analysis import gravity_model
+from firmware_py.identification.identified import identified_model
 from firmware_py.identification.plans import RPM, Swing
 from firmware_py.identification.procedures import Options, build
 from firmware_py.identification.runner import default_config, experiment_limits, run_sim
 from firmware_py.identification.source import ExperimentSource, Range
 from firmware_py.model import Mode
+from firmware_py.sim.experiments import acceptance_figures, acceptance_setup
 
 DEG = math.pi / 180
 TEO_RANGE = Range(-10 * DEG, 120 * DEG)
@@ -86,10 +88,16 @@ def test_speed_sweep_reproduces_seed000_eq18():
     assert res.extra["inertia_A_s2_per_rad"]["value"] == pytest.approx(j_true, rel=0.05)
 
 
-def test_torque_steps_reproduce_seed001_eq20(teo_oscillate):
+@pytest.fixture(scope="module")
+def teo_torque_steps(teo_oscillate):
     sc, osc = teo_oscillate
     gm = gravity_model(osc)  # the identified gravity, fed forward as in seed 001
     res, _ = _run(sc, "torque-steps", TEO_RANGE, Options(), start=0.0, gravity=gm, velocity=4.0)
+    return sc, osc, res
+
+
+def test_torque_steps_reproduce_seed001_eq20(teo_torque_steps):
+    sc, _, res = teo_torque_steps
     truth = sc.truth()
     pos, neg = res.fit("eq20_pos").params, res.fit("eq20_neg").params
     assert pos["alpha_A_per_rad_s"][0] == pytest.approx(truth["viscous_pos_A_per_rad_s"], rel=0.1)
@@ -107,3 +115,23 @@ def test_torque_steps_reproduce_seed001_eq20(teo_oscillate):
     steps = res.extra["steps"]
     assert len(steps) == 14
     assert {s["taken"] for s in steps} >= {"stabilised", "did not move"}
+
+
+def test_hand_guiding_acceptance_passes_with_the_identified_model(teo_torque_steps, capsys):
+    """Issue 2's hold, glide and effort criteria, with the identified model instead of the
+    true one (teo_shoulder: gravity, directional Coulomb, directional viscous)."""
+    sc, osc, steps = teo_torque_steps
+    truth_setup = acceptance_setup()
+    assert set(truth_setup[0].effects) == set(sc.effects)
+    identified = identified_model(osc, steps)
+    got = acceptance_figures(setup=(truth_setup[0], identified))
+    ref = acceptance_figures(setup=truth_setup)
+    with capsys.disabled():
+        print("\nacceptance figure        true model   identified")
+        for k in ref:
+            print(f"{k:<24} {ref[k]:10.4f}   {got[k]:10.4f}")
+    assert got["hold_drift_deg"] < 0.5
+    assert got["off_fall_deg"] > 30.0
+    assert got["glide_variation"] < 0.15
+    assert got["lfzg_final_speed_dps"] < 0.2
+    assert got["effort_ratio"] < 0.1

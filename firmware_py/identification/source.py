@@ -22,7 +22,9 @@ from firmware_py.identification.segments import CCW, CW, Move, Push, Segment, pl
 from firmware_py.protocol import DriveState
 
 Feedforward = Callable[[float, float], float]  # (q, qd) -> current [A]
-PAUSE_CYCLES = 5  # a gap this long between calls means the loop was stopped
+PAUSE_CYCLES = 5  # a gap this long between calls (and at least PAUSE_MIN_S) means the loop
+PAUSE_MIN_S = 0.1  # was stopped; not checked in the first WARMUP_CALLS calls (start-up
+WARMUP_CALLS = 100  # stalls of a real-time loop: imports, page faults)
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,12 @@ class ExperimentSource:
                 f"joint {self.node} at {math.degrees(j.q):.1f}° left its range "
                 f"[{math.degrees(self.range.q_min):.1f}°, {math.degrees(self.range.q_max):.1f}°]"
             )
-        if self._t_last is not None and t - self._t_last > PAUSE_CYCLES * self.dt_default:
+        pause = max(PAUSE_CYCLES * self.dt_default, PAUSE_MIN_S)
+        if (
+            self._t_last is not None
+            and len(self._phases) > WARMUP_CALLS
+            and t - self._t_last > pause
+        ):
             # the loop stopped calling (an e-stop, a fault): the PI state and the plan are stale
             return self._abort(f"the loop paused for {t - self._t_last:.3f} s (e-stop or fault)")
         if self._t0 is None:

@@ -1,0 +1,100 @@
+"""speed-sweep over real SocketCAN (inside ../shared/tools/with-vcan): the emulator is its own
+process (`firmware-py emulate`), and `firmware-py identify` runs the experiment in real time
+through the daemon's loop at 250 Hz, as against a live joint. The checks are on what was
+measured (friction current against speed) and on the files written, never on wall time."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from firmware_py.data import read_csv
+from firmware_py.protocol import FrameKind, default_codec
+
+pytestmark = pytest.mark.vcan
+
+CHANNEL = "vcan0"
+RATE = 250.0
+HANG_S = 240.0  # only a hang gets this far (imports and real time in the guest are slow)
+
+
+def _vcan0_or_skip() -> None:
+    if not hasattr(socket, "AF_CAN"):
+        pytest.skip("no AF_CAN in this Python")
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
+            s.bind((CHANNEL,))
+    except OSError as e:
+        pytest.skip(f"no SocketCAN {CHANNEL} here ({e}); run through ../shared/tools/with-vcan")
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "firmware_py.cli.main", *args]
+
+
+def _eq18(speed_rpm: float) -> float:
+    x = speed_rpm / 20.0
+    return ((0.1276 * x - 0.248) * x + 0.06986) * x + 1.581
+
+
+def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path) -> None:
+    _vcan0_or_skip()
+    emu = subprocess.Popen(
+        _cli(
+            "emulate", "--interface", "socketcan", "--channel", CHANNEL,
+            "--scenario", "jitri_link", "--feedback-hz", str(RATE),
+            "--set", f"friction_curve.scale_pos={1.7 / 1.55}",
+            "--set", f"friction_curve.scale_neg={1.4 / 1.55}",
+        ),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        # wait until the emulated drive answers (its Status heartbeat), bounded only for a hang
+        codec = default_codec()
+        status_id = codec.frame_id(FrameKind.STATUS, 1)
+        with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
+            end = time.monotonic() + HANG_S
+            while time.monotonic() < end:
+                m = bus.recv(0.5)
+                if m is not None and m.arbitration_id == status_id:
+                    break
+            else:
+                pytest.fail("the emulator never sent a Status frame")
+        out = tmp_path / "run"
+        ident = subprocess.run(
+            _cli(
+                "identify", "speed-sweep", "--joint", "1", "--interface", "socketcan",
+                "--channel", CHANNEL, "--rate", str(RATE), "--range", "-95", "95",
+                "--speeds", "3", "11", "19", "27", "35", "--out", str(out),
+                "--json", str(out / "sweep.json"), "--quiet",
+            ),
+            capture_output=True, text=True, timeout=HANG_S,
+        )  # fmt: skip
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        emu.wait(timeout=30)
+    assert ident.returncode == 0, ident.stdout + ident.stderr
+    doc = json.loads((out / "sweep.json").read_text())
+    points = doc["points"]
+    assert len(points) == 5
+    for p in points:
+        assert p["if_A"] == pytest.approx(_eq18(p["speed_rpm"]), rel=0.03), p
+    assert doc["fits"]["eq18"]["r2"] > 0.9
+    s = read_csv(out / "speed-sweep.csv")
+    assert math.isclose(max(abs(s["qd"])), 35 * 2 * math.pi / 60, rel_tol=0.2)
+    # the raw capture is real SocketCAN traffic, readable by python-can
+    n_setpoints = sum(
+        1
+        for m in can.LogReader(out / "speed-sweep.log")
+        if m.arbitration_id == codec.frame_id(FrameKind.SETPOINT, 1)
+    )
+    assert n_setpoints >= len(s)
