@@ -326,3 +326,11 @@ def test_timeout_action_set_by_command_and_bad_command_values_are_counted() -> N
         assert j.drive.state is DriveState.TIMEOUT and not j.brake_engaged
         assert j.q < LIFTED - 0.1  # coasting: it falls
         assert rig.latest[("Status", 1)]["timeout_action"] == TimeoutAction.COAST
+
+
+@pytest.mark.parametrize("hz", [300, 1000, 7])
+def test_feedback_rate_is_exact_for_rates_that_do_not_divide_the_substep_rate(hz: int) -> None:
+    sc = load_scenario("basic").replace_drive(feedback_hz=float(hz), status_hz=0.0)
+    with Rig(sc) as rig:
+        rig.run(2.0, current=0.0, dt=0.005)
+        assert rig.counts[FrameKind.ENCODER] == 2 * hz

@@ -58,6 +58,7 @@ class EmulatedJoint:
         self.current_counter = 0
         self.status_hz = scenario.drive.status_hz
         self._fb_cfg: tuple[float, bool] = (-1.0, False)
+        self._fb_k = 0
         self.next_feedback: int | None = None
         self.next_status: int | None = 0
         self._sched_feedback(0)
@@ -121,8 +122,9 @@ class EmulatedJoint:
         if hz <= 0 or self.drive.sync_mode:
             self.next_feedback = None
             return
-        period = max(1, round(self.substep_hz / hz))
-        self.next_feedback = (now // period + 1) * period
+        # frame k falls due at round(k·f/hz): exact on average for any rate, e.g. 300 Hz
+        self._fb_k = math.floor(now * hz / self.substep_hz) + 1
+        self.next_feedback = max(now + 1, round(self._fb_k * self.substep_hz / hz))
 
     def set_hand(self, script: HandScript | None, t0: float) -> None:
         self.hand_script = script
@@ -199,7 +201,8 @@ class EmulatedJoint:
             d.check_watchdog(now)
             if self.next_feedback is not None and now >= self.next_feedback:
                 self.queue_feedback(now)
-                self.next_feedback += max(1, round(f / d.feedback_hz))
+                self._fb_k += 1
+                self.next_feedback = max(now + 1, round(self._fb_k * f / d.feedback_hz))
             if self.next_status is not None and now >= self.next_status:
                 self.queue_status(now)
                 self.next_status = now + status_period if status_period else None
