@@ -159,10 +159,17 @@ def test_live_measure_on_a_virtual_bus() -> None:
         ["nothing"],
     ],
 )
-def test_bad_arguments(args: list[str]) -> None:
-    r = run_tool(*args)
-    assert r.returncode == 2, r.stdout
-    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("fw-busload")
+def test_bad_arguments(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        fw_busload.main(args)
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert len(err.strip().splitlines()) == 1 and err.startswith("fw-busload")
+
+
+def test_bad_argument_from_the_command_line() -> None:
+    r = run_tool("plan", "--joints", "0")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
 def test_help_has_examples() -> None:

@@ -275,11 +275,20 @@ def test_live_virtual_bus_and_idle_timeout() -> None:
         ["--bogus"],
     ],
 )
-def test_bad_arguments_one_line_status_2(args: list[str]) -> None:
-    r = run_tool(*args)
-    assert r.returncode == 2
-    assert len(r.stderr.strip().splitlines()) == 1
-    assert r.stderr.startswith("fw-dump: error: ")
+def test_bad_arguments_one_line_status_2(
+    args: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as e:
+        fw_dump.main(args)
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert len(err.strip().splitlines()) == 1
+    assert err.startswith("fw-dump: error: ")
+
+
+def test_bad_argument_from_the_command_line() -> None:
+    r = run_tool("-t", "q", "vcan0")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stdout == ""
 
 
 def test_help_has_examples() -> None:

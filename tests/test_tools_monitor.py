@@ -221,7 +221,9 @@ def test_live_snapshot_and_it_never_sends() -> None:
 @pytest.mark.parametrize(
     "args", [[], ["vcan0", "--file", "x.log"], ["--duration", "0", "vcan0"], ["--file", "a.bin"]]
 )
-def test_bad_arguments(args: list[str]) -> None:
-    r = subprocess.run([sys.executable, str(TOOL), *args], capture_output=True, text=True)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert r.stderr.startswith("fw-monitor: error:")
+def test_bad_arguments(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        fw_monitor.main(args)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and len(err.strip().splitlines()) == 1
+    assert err.startswith("fw-monitor: error:")
