@@ -56,10 +56,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--channel", help="live bus channel, e.g. can0")
     src.add_argument("--config", help="robot config TOML for a live bus (limits, rate)")
     p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (1000; config)")
+    p.add_argument(
+        "--stale-cycles", type=int, default=None, help="feedback age that trips the e-stop (3)"
+    )
     p.add_argument("--range", nargs=2, type=float, metavar=("LO", "HI"), help="joint range [°]")
     p.add_argument("--model", type=Path, help="model file whose gravity is fed forward")
     p.add_argument("--out", type=Path, default=Path("."), help="output directory (.)")
     p.add_argument("--json", type=Path, help="write the fitted parameters as one JSON object")
+    p.add_argument(
+        "--model-out", type=Path, help="put the identified terms into this model file (TOML)"
+    )
     p.add_argument("--plot", action="store_true", help="write a PNG per fit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("procedure settings")
@@ -204,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
                 sc = build_scenario(ns)
                 lim = sc.joint.current_limit_A
                 source.current_limit = min(source.current_limit, lim)
-                cfg = default_config(args.joint, rate, limits)
+                cfg = default_config(args.joint, rate, limits, stale_cycles=args.stale_cycles)
                 start = SIM_START.get(args.scenario, 0.5 * (lo + hi)) * DEG
                 out = run_sim(
                     sc,
@@ -216,7 +222,9 @@ def run(args: argparse.Namespace) -> int:
                     seed=args.seed,
                 )
             else:
-                cfg = default_config(args.joint, rate, limits, args.interface, args.channel)
+                cfg = default_config(
+                    args.joint, rate, limits, args.interface, args.channel, args.stale_cycles
+                )
                 out = run_live(
                     source, cfg, q_start_guess=0.5 * (lo + hi) * DEG, record=capture, progress=bar
                 )
@@ -242,6 +250,15 @@ def run(args: argparse.Namespace) -> int:
 
         for cf in res.fits:
             print(f"plot: {plot_fit(cf, args.out / f'{args.procedure}_{cf.key}.png')}")
+    if args.model_out:
+        from firmware_py.identification.identified import update_model_file
+
+        try:
+            v = update_model_file(args.model_out, args.joint, res, [str(csv_path)])
+        except (ValueError, OSError) as e:
+            print(f"firmware-py identify: {e}", file=sys.stderr)
+            return 1
+        print(f"model: {args.model_out} (version {v})")
     if args.json:
         doc = {**res.as_json(), "joint": args.joint, "csv": str(csv_path), "capture": str(capture)}
         args.json.write_text(json.dumps(doc, indent=2, default=float) + "\n")

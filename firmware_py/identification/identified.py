@@ -10,15 +10,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from firmware_py.identification.results import ProcedureResult
 from firmware_py.model import (
     AgainstGravity,
     Coulomb,
+    CoulombGravityPoly,
     Gravity,
     JointModel,
     LookupTable,
+    ModelFile,
     SpeedPolynomial,
     Term,
     Viscous,
@@ -77,3 +81,37 @@ def identified_model(
     if steps is not None:
         terms += friction_terms(steps, symmetric)
     return JointModel(terms)
+
+
+def terms_from(res: ProcedureResult) -> list[Term]:
+    """The model terms one procedure's result gives (none for excite)."""
+    if res.procedure == "oscillate":
+        return gravity_terms(res)
+    if res.procedure == "torque-steps":
+        return friction_terms(res)
+    if res.procedure == "speed-sweep":
+        return speed_curve_terms(res)
+    if res.procedure == "angle-sweep":
+        p = res.fit("eq19").params
+        coefs = np.array([p["a_per_A"][0], p["b"][0], p["c_A"][0]])
+        return [CoulombGravityPoly(coefs=coefs)]
+    return []
+
+
+def update_model_file(path: Path, joint: int, res: ProcedureResult, data: list[str]) -> int:
+    """Put the result's terms into the joint's model (replacing terms of the same effect),
+    append a version recording the data, save; returns the version number."""
+    terms = terms_from(res)
+    if not terms:
+        raise ValueError(f"{res.procedure} identifies no model terms (fit its data instead)")
+    mf = ModelFile.load(path) if path.exists() else ModelFile()
+    model = mf.joints.get(joint, JointModel())
+    new = {t.effect for t in terms}
+    replaced = (
+        {"coulomb", "table", "viscous", "speed_poly"} if res.procedure != "oscillate" else set()
+    )
+    keep = [t for t in model.terms if t.effect not in new and t.effect not in replaced]
+    mf.joints[joint] = JointModel(keep + terms)
+    v = mf.record(joint, f"identify {res.procedure}: {', '.join(sorted(new))}", data=data)
+    mf.save(path)
+    return v.version

@@ -135,9 +135,16 @@ def run_live(
 
 
 def default_config(
-    node: int, rate_hz: float, limits: JointLimits, interface: str = "virtual", channel: str = ""
+    node: int,
+    rate_hz: float,
+    limits: JointLimits,
+    interface: str = "virtual",
+    channel: str = "",
+    stale_cycles: int | None = None,
 ) -> RobotConfig:
     kw: dict[str, object] = {"rate_hz": rate_hz, "limits": limits, "interface": interface}
     if channel:
         kw["channel"] = channel
+    if stale_cycles is not None:
+        kw["stale_cycles"] = stale_cycles
     return make_config((node,), **kw)

@@ -1,7 +1,9 @@
 """speed-sweep over real SocketCAN (inside ../shared/tools/with-vcan): the emulator is its own
 process (`firmware-py emulate`), and `firmware-py identify` runs the experiment in real time
 through the daemon's loop at 250 Hz, as against a live joint. The checks are on what was
-measured (friction current against speed) and on the files written, never on wall time."""
+measured (friction current against speed) and on the files written, never on wall time. The
+guest's system calls are ~100× slower than native, so the drive watchdog (100 ms) and the
+loop's stale-feedback limit (12 cycles, 48 ms) are set wider than on a real bus."""
 
 from __future__ import annotations
 
@@ -51,7 +53,7 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
     emu = subprocess.Popen(
         _cli(
             "emulate", "--interface", "socketcan", "--channel", CHANNEL,
-            "--scenario", "jitri_link", "--feedback-hz", str(RATE),
+            "--scenario", "jitri_link", "--feedback-hz", str(RATE), "--watchdog-ms", "100",
             "--set", f"friction_curve.scale_pos={1.7 / 1.55}",
             "--set", f"friction_curve.scale_neg={1.4 / 1.55}",
         ),
@@ -74,6 +76,7 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
             _cli(
                 "identify", "speed-sweep", "--joint", "1", "--interface", "socketcan",
                 "--channel", CHANNEL, "--rate", str(RATE), "--range", "-95", "95",
+                "--stale-cycles", "12",
                 "--speeds", "3", "11", "19", "27", "35", "--out", str(out),
                 "--json", str(out / "sweep.json"), "--quiet",
             ),
