@@ -40,6 +40,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", metavar="DIR", help="write PNG plots and index.html to DIR")
     p.add_argument("--blocks", type=int, default=10, help="held-out time blocks (default 10)")
     p.add_argument(
+        "--phase",
+        action="append",
+        metavar="NAME",
+        help="only rows of this experiment phase (repeatable; NAME* matches a prefix)",
+    )
+    p.add_argument(
+        "--velocity",
+        choices=("auto", "measured", "from_q"),
+        default="auto",
+        help="qd as measured, or re-estimated from q without the drive's lag (default: auto, "
+        "whichever the base model explains better)",
+    )
+    p.add_argument(
         "--rest-speed",
         type=float,
         default=REST_SPEED,
@@ -57,7 +70,14 @@ def run(args: argparse.Namespace) -> int:
                 joint = next(iter(mf.joints))
             base = mf.joint(joint)
             result = diagnose(
-                samples, base, joint, args.blocks, score_as_is=True, rest_speed=args.rest_speed
+                samples,
+                base,
+                joint,
+                args.blocks,
+                score_as_is=True,
+                rest_speed=args.rest_speed,
+                velocity_source=args.velocity,
+                phases=args.phase,
             )
         else:
             terms = [t.strip() for t in args.terms.split(",") if t.strip()]
@@ -69,7 +89,15 @@ def run(args: argparse.Namespace) -> int:
                     file=sys.stderr,
                 )
                 return 2
-            result = diagnose(samples, terms, args.joint, args.blocks, rest_speed=args.rest_speed)
+            result = diagnose(
+                samples,
+                terms,
+                args.joint,
+                args.blocks,
+                rest_speed=args.rest_speed,
+                velocity_source=args.velocity,
+                phases=args.phase,
+            )
     except (DataError, ModelFileError, ValueError) as e:
         print(f"firmware-py diagnose: {e}", file=sys.stderr)
         return 1

@@ -64,3 +64,32 @@ def acceleration_by_joint(
         rows = np.flatnonzero(joint == node)
         out[rows] = acceleration(t[rows], qd[rows], cutoff_hz)
     return out
+
+
+VELOCITY_WINDOW_S = 0.021
+VELOCITY_ORDER = 2
+
+
+def velocity(t: np.ndarray, q: np.ndarray, window_s: float = VELOCITY_WINDOW_S) -> np.ndarray:
+    """qd [rad/s] from q [rad]: a zero-phase Savitzky–Golay derivative (quadratic over ``window_s``,
+    21 ms by default: flat to ~20 Hz, so every joint motion passes while encoder steps average out).
+
+    Why: a drive's velocity is a causal estimate (a tracking loop or a filtered difference) that
+    lags by milliseconds; at a velocity reversal the Coulomb step then lands at the wrong time, a
+    residual no friction term can explain. Offline, the derivative need not be causal."""
+    from scipy.signal import savgol_filter
+
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    out = np.zeros_like(q)
+    for sl in segments(t):
+        tt, qq = t[sl], q[sl]
+        if len(tt) < 3:
+            continue
+        dt = float(np.median(np.diff(tt)))
+        w = int(round(window_s / dt)) | 1
+        if len(qq) > max(w, VELOCITY_ORDER + 2) and w > VELOCITY_ORDER + 1:
+            out[sl] = savgol_filter(qq, w, VELOCITY_ORDER, deriv=1, delta=dt)
+        else:
+            out[sl] = np.gradient(qq, tt)
+    return out

@@ -38,6 +38,9 @@ SEARCH_ROWS = 200_000
 MIN_TEMP_RANGE_C = 0.5
 MAX_HARMONICS = 4
 STRIBECK_ALPHAS = (1.0, 2.0)
+STRIBECK_ALPHA_RANGE = (0.5, 3.0)
+NONLINEAR_POWERS = ((2, 3), (2, 3, 4))
+POWERS_TOLERANCE = 0.02
 
 # effects.md: the pairs that one kind of data cannot separate, and the experiment that does
 CONFUSABLE: dict[frozenset[str], str] = {
@@ -161,7 +164,29 @@ def _stribeck(searcher: Searcher) -> Prepared:
             best = (sse, t)
     assert best is not None
     t = best[1]
-    return Prepared(t, 2, f"vs {t.hyper['vs_rad_s']:.3g} rad/s, α {t.hyper['alpha']:g}")
+    searcher.search(t, "alpha", *STRIBECK_ALPHA_RANGE, 11, log=False)
+    vs = t.hyper["vs_rad_s"]
+    searcher.search(t, "vs_rad_s", max(lo, vs / 2), min(hi, vs * 2), 9)
+    return Prepared(t, 2, f"vs {t.hyper['vs_rad_s']:.3g} rad/s, α {t.hyper['alpha']:.2g}")
+
+
+def _viscous_nonlinear(searcher: Searcher) -> Prepared:
+    """Odd powers beyond linear: |qd|·qd and qd³, and higher ones only when they pay: the
+    smallest set whose SSE is within ``POWERS_TOLERANCE`` of the richest."""
+    top = float(np.quantile(np.abs(searcher.state["qd"]), 0.95))
+    fits = []
+    for powers in NONLINEAR_POWERS:
+        t = make_term("viscous_nonlinear", powers=powers)
+        plain = searcher.sse(t.regressors(searcher.state))
+        kneed = make_term("viscous_nonlinear", powers=powers)
+        sse = searcher.search(kneed, "knee_rad_s", 0.0, 0.8 * top, 13, log=False)
+        fits.append((plain, 0, t) if plain <= sse else (sse, 1, kneed))
+    floor = min(f[0] for f in fits)
+    sse, n_hyper, t = next(f for f in fits if f[0] <= (1 + POWERS_TOLERANCE) * floor)
+    knee = t.hyper["knee_rad_s"]
+    past = f" past a knee at {knee:.3g} rad/s" if knee > 0 else ""
+    note = f"powers {', '.join(str(p) for p in t.powers)} of |qd|{past} (odd in qd)"
+    return Prepared(t, n_hyper, note)
 
 
 def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
@@ -196,6 +221,8 @@ def prepare(
         return _stribeck(searcher)
     if effect == "cogging":
         return _cogging(searcher, spectrum())
+    if effect == "viscous_nonlinear":
+        return _viscous_nonlinear(searcher)
     if effect == "temperature":
         temp = np.asarray(state["temp"], float)
         t0 = float(np.mean(temp[: max(1, len(temp) // 100)]))

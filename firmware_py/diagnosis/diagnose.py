@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.data.derivative import acceleration
+from firmware_py.data.derivative import acceleration, velocity
 from firmware_py.data.samples import DataError, Samples
 from firmware_py.diagnosis.blocks import DEFAULT_BLOCKS, block_bounds
 from firmware_py.diagnosis.candidates import (
@@ -183,10 +183,15 @@ class Diagnosis:
 
 # ---------------------------------------------------------------------------------------
 def joint_state(
-    samples: Samples, joint: int | None, rest_speed: float = 0.0
+    samples: Samples,
+    joint: int | None,
+    rest_speed: float = 0.0,
+    velocity_from_q: bool = False,
+    phases: Sequence[str] | None = None,
 ) -> tuple[int, dict[str, np.ndarray], np.ndarray]:
     """One joint's model input (qdd estimated when missing) and measured current; samples with
-    |qd| < ``rest_speed`` are dropped (after qdd is estimated on the continuous record)."""
+    |qd| < ``rest_speed`` are dropped (after qdd is estimated on the continuous record). With
+    ``velocity_from_q``, qd is re-estimated from q without phase lag (and qdd from that)."""
     nodes = samples.joints
     if joint is None:
         if len(nodes) != 1:
@@ -198,15 +203,72 @@ def joint_state(
         raise DataError(f"{samples.source}: no joint {joint} in the data (has {nodes})")
     s = samples.joint(joint)
     state = dict(s.state())
-    if "qdd" not in state:
-        state["qdd"] = acceleration(s["t"], s["qd"])
+    if velocity_from_q:
+        state["qd"] = velocity(s["t"], s["q"])
+    if "qdd" not in state or velocity_from_q:
+        state["qdd"] = acceleration(s["t"], state["qd"])
     state["t"] = s["t"]
     y = np.asarray(s["i"], float)
-    if rest_speed > 0:
-        moving = np.abs(state["qd"]) >= rest_speed
-        state = {k: v[moving] for k, v in state.items()}
-        y = y[moving]
+    keep = np.abs(state["qd"]) >= rest_speed
+    if phases:
+        if not s.has("phase"):
+            raise DataError(f"{samples.source}: no phase column to select phases from")
+        keep &= phase_mask(s["phase"], phases)
+        if not keep.any():
+            raise DataError(
+                f"{samples.source}: no samples in phase(s) {', '.join(phases)} "
+                f"(phases: {', '.join(sorted(set(s['phase'].tolist()))[:20])})"
+            )
+    if not keep.all():
+        state = {k: v[keep] for k, v in state.items()}
+        y = y[keep]
     return joint, state, y
+
+
+def phase_mask(phase: np.ndarray, phases: Sequence[str]) -> np.ndarray:
+    """Rows whose phase is one of ``phases``; a name ending in ``*`` matches as a prefix."""
+    keep = np.zeros(len(phase), bool)
+    for p in phases:
+        keep |= np.char.startswith(phase.astype(str), p[:-1]) if p.endswith("*") else phase == p
+    return keep
+
+
+VELOCITY_SOURCES = ("auto", "measured", "from_q")
+
+
+def _choose_velocity(
+    samples: Samples,
+    joint: int | None,
+    model: JointModel,
+    rest_speed: float,
+    source: str,
+    n_blocks: int,
+    phases: Sequence[str] | None = None,
+) -> tuple[int, dict[str, np.ndarray], np.ndarray, str]:
+    """The data's own qd, or qd re-estimated from q without lag: with "auto", whichever the
+    base model's structure explains better on held-out blocks."""
+    if source not in VELOCITY_SOURCES:
+        raise ValueError(f"velocity source {source!r}: choose from {', '.join(VELOCITY_SOURCES)}")
+    options = ("measured", "from_q") if source == "auto" else (source,)
+    best: tuple[float, str, int, dict[str, np.ndarray], np.ndarray] | None = None
+    for opt in options:
+        node, state, y = joint_state(samples, joint, rest_speed, opt == "from_q", phases)
+        score = math.inf
+        if len(options) > 1:
+            m = model.copy()
+            bounds = block_bounds(len(y), n_blocks)
+            _, gram, _ = _fit_base(m, state, y, bounds)
+            score = float(gram.heldout_sse().sum())
+        if best is None or score < best[0]:
+            best = (score, opt, node, state, y)
+    assert best is not None
+    _, opt, node, state, y = best
+    how = {
+        "measured": "qd as measured",
+        "from_q": "qd re-estimated from q (zero-phase, no drive lag)",
+    }[opt]
+    why = " (explains the data better than the other)" if len(options) > 1 else ""
+    return node, state, y, f"velocity: {how}{why}"
 
 
 def _set_coefs(model: JointModel, theta: np.ndarray) -> None:
@@ -274,15 +336,22 @@ def diagnose(
     candidates: Sequence[str] = VOCABULARY,
     score_as_is: bool = False,
     rest_speed: float = REST_SPEED,
+    velocity_source: str = "auto",
+    phases: Sequence[str] | None = None,
 ) -> Diagnosis:
     """Diagnose one joint's data against the base model (a fitted model, or effect names).
     Samples at rest (|qd| < ``rest_speed``) are left out: static friction there can take any
     value up to breakaway, so no function of the state predicts the current."""
-    joint, state, y = joint_state(samples, joint, rest_speed)
-    at_rest = len(samples.joint(joint)) - len(y)
+    given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
+    joint, state, y, vel_note = _choose_velocity(
+        samples, joint, given, rest_speed, velocity_source, n_blocks, phases
+    )
+    n_all = len(samples.joint(joint))
+    if phases:
+        n_all = int(phase_mask(samples.joint(joint)["phase"], phases).sum())
+    at_rest = n_all - len(y)
     n = len(y)
     bounds = block_bounds(n, n_blocks)
-    given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
     as_stands = None
     if score_as_is and isinstance(base, JointModel):
         pred = given.predict(state)
@@ -375,6 +444,7 @@ def diagnose(
     verdict = next((c.effect for c in found if c.significant), "none")
 
     warnings = [f"{e} is not in the effect vocabulary; it is kept in the base" for e in unknown]
+    warnings.append(vel_note)
     if at_rest:
         warnings.append(
             f"{at_rest} samples at rest (|qd| < {rest_speed:g} rad/s) left out: static friction "

@@ -247,11 +247,27 @@ class Viscous(SpeedPolynomial):
 
 @dataclass
 class ViscousNonlinear(SpeedPolynomial):
-    """|qd|·qd and qd³: friction that rises faster than linear at speed (seed 001's failure)."""
+    """|qd|·qd and qd³: friction that rises faster than linear at speed (seed 001's failure).
+    With a knee speed k > 0 the powers are of max(|qd| − k, 0): losses that set in only past
+    the knee (seed 001 sees the model fail above 30–35 °/s); k = 0 is the plain polynomial."""
 
     powers: tuple[int, ...] = (2, 3)
     effect: ClassVar[str] = "viscous_nonlinear"
     signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    default_hyper: ClassVar[dict[str, float]] = {
+        "smooth_rad_s": DEFAULT_SMOOTH_VELOCITY,
+        "knee_rad_s": 0.0,
+    }
+
+    def regressors(self, s: State) -> np.ndarray:
+        qd = _qd(s)
+        x = np.maximum(np.abs(qd) - self.hyper["knee_rad_s"], 0.0) / self.v_scale
+        return np.column_stack([x**p * np.sign(qd) for p in self.powers])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        x = max(abs(qd) - self.hyper["knee_rad_s"], 0.0) / self.v_scale
+        sg = math.copysign(1.0, qd) if qd else 0.0
+        return float(sum(c * x**p * sg for p, c in zip(self.powers, self.coefs, strict=True)))
 
 
 @dataclass
