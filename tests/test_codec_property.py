@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.control.setpoint_pack import SetpointPacker
 from firmware_py.protocol import FrameError, FrameKind, default_codec, setpoint_crc
 
 CODEC = default_codec()
@@ -100,3 +101,19 @@ def test_any_payload_decodes_in_range_or_is_rejected(
         assert math.isfinite(v)
         assert sig.minimum - 1e-9 <= v <= sig.maximum + 1e-9
         assert v == pytest.approx(msg.decode(payload, decode_choices=False)[sig.name], abs=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.sampled_from(CODEC.nodes),
+    st.floats(-40.0, 40.0),
+    st.sampled_from([0, 1]),
+    st.integers(0, 40),
+)
+def test_the_loops_setpoint_packer_matches_the_codec(
+    node: int, current: float, mode: int, counter: int
+) -> None:
+    packed = SetpointPacker(CODEC, (node,)).message(node, current, mode, counter)
+    ref = CODEC.setpoint(node, min(30.0, max(-30.0, current)), mode, counter)
+    assert packed.arbitration_id == ref.arbitration_id and not packed.is_extended_id
+    assert bytes(packed.data) == bytes(ref.data)

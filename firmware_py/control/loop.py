@@ -18,6 +18,7 @@ import can
 from firmware_py.control.config import RobotConfig
 from firmware_py.control.feedback import FeedbackTable
 from firmware_py.control.safety import Safety, Trip
+from firmware_py.control.setpoint_pack import SetpointPacker
 from firmware_py.control.source import CommandSource
 from firmware_py.control.stats import Histogram
 from firmware_py.model import Mode
@@ -69,6 +70,7 @@ class ControlLoop:
         self.recorder = recorder
         self.nodes = config.nodes
         self.table = FeedbackTable(self.nodes, self.codec)
+        self._pack = SetpointPacker(self.codec, self.nodes)
         self.safety = Safety(config)
         self.cycle_index = 0
         self.phase = Phase.WAITING
@@ -207,7 +209,7 @@ class ControlLoop:
 
     def _send_setpoint(self, node: int, current: float, mode: SetpointMode) -> None:
         c = self.counters[node] = (self.counters[node] + 1) & 0xF
-        msg = self.codec.setpoint(node, current, mode, c)
+        msg = self._pack.message(node, current, mode, c)
         self.last_cmd[node] = current
         self.last_mode = mode
         self._send(msg)

@@ -130,8 +130,9 @@ class Runner:
             self.say(self.rt_report.text())
         period = round(1e9 / opt.rate_hz)
         gc_was = gc.isenabled()
+        gc.collect()
+        gc.freeze()  # start-up objects (DBC, model, numpy) are never traversed by the loop's GCs
         if opt.rt:
-            gc.collect()
             gc.disable()
         spin = opt.spin
         start = time.monotonic_ns()

@@ -1,0 +1,117 @@
+"""Benchmarks of the daemon: loop work, wake-up lateness, overruns, codec, ingest, two-process
+end-to-end latency; the figures are printed and written as JSON.
+
+Sections (run in this order; --only picks some):
+  codec     µs per frame, decode and setpoint encode
+  work      one cycle for 6 joints: decode 12 frames, compute, encode and send 6
+  ingest    frames per second the daemon drains from a full queue
+  lateness  the 1 kHz runner for 60 s (5 s with --quick): normal, --rt, --rt with spin
+  e2e       daemon and emulator as two processes over udp_multicast inside with-netns
+  diagnose  diagnosis timing, when firmware_py.diagnosis provides bench_section(quick)
+
+Timing on a shared machine is noisy: these are figures to record with the hardware, not tests.
+
+Examples:
+  firmware-py bench
+  firmware-py bench --quick --out /tmp/bench.json
+  firmware-py bench --only codec,work,ingest
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from firmware_py.control import bench, bench_e2e
+
+TARGETS = {
+    "work_p99_us": ("<=", 150.0),
+    "lateness_p99_rt_us": ("<=", 100.0),
+    "overruns_60s": ("<=", 0.0),
+    "ingest_fps": (">=", 30_000.0),
+}
+KEYS = (
+    "work_p50_us",
+    "work_p99_us",
+    "lateness_p99_us",
+    "lateness_p99_rt_us",
+    "overruns_60s",
+    "e2e_p50_us",
+    "e2e_p99_us",
+    "ingest_fps",
+    "codec_us_per_frame",
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("bench-results/bench.json"))
+    p.add_argument("--quick", action="store_true", help="short runs (5 s lateness, 3 s e2e)")
+    p.add_argument("--only", default=None, help="comma-separated sections")
+
+
+def sections() -> dict:
+    s = dict(bench.SECTIONS)
+    s["e2e"] = bench_e2e.run
+    try:
+        diag = importlib.import_module("firmware_py.diagnosis.bench")
+        s["diagnose"] = diag.bench_section
+    except (ImportError, AttributeError):
+        pass
+    return s
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for ln in Path("/proc/cpuinfo").read_text().splitlines():
+            if ln.startswith("model name"):
+                cpu = ln.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    py = platform.python_version()
+    return f"{cpu}, {os.cpu_count()} CPUs, Linux {platform.release()}, Python {py}"
+
+
+def run(args: argparse.Namespace) -> int:
+    avail = sections()
+    names = args.only.split(",") if args.only else list(avail)
+    unknown = [n for n in names if n not in avail]
+    if unknown:
+        print(f"firmware-py bench: unknown sections {unknown}; have {list(avail)}", file=sys.stderr)
+        return 2
+    res: dict[str, object] = {"machine": _machine(), "quick": args.quick}
+    for name in names:
+        t0 = time.monotonic()
+        print(f"[{name}] ...", flush=True)
+        try:
+            figs = avail[name](args.quick)
+        except Exception as e:  # one broken section must not lose the others
+            figs = {f"{name}_error": f"{type(e).__name__}: {e}"}
+        res.update(figs)
+        shown = ", ".join(
+            f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}" for k, v in figs.items()
+        )
+        print(f"[{name}] {time.monotonic() - t0:.1f} s: {shown}", flush=True)
+    print("\nfigure                     value      target")
+    for k in KEYS:
+        v = res.get(k)
+        if v is None:
+            continue
+        tgt = TARGETS.get(k)
+        verdict = ""
+        if tgt is not None and isinstance(v, float) and not math.isnan(v):
+            ok = v <= tgt[1] if tgt[0] == "<=" else v >= tgt[1]
+            verdict = f"{tgt[0]} {tgt[1]:g}  " + ("met" if ok else "MISSED")
+        print(f"{k:<22} {v:12.1f}   {verdict}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"\nwritten: {args.out}")
+    return 0

@@ -1,0 +1,223 @@
+"""Benchmarks of the daemon (issue 2, section 7): the figures, not pass/fail tests.
+
+Each section is a function ``(quick) -> dict`` of JSON figures; ``SECTIONS`` lists them in
+order, and other packages may add theirs with ``register`` (the diagnosis timing, say).
+
+- ``codec``: µs per frame to decode feedback and encode setpoints.
+- ``work``: one daemon cycle for 6 joints on the virtual bus: drain and decode 12 feedback
+  frames, compute the compensation, limit, encode and send 6 setpoints.
+- ``lateness``: the real-time runner at 1 kHz for 60 s (quick: 5 s), normal scheduling and
+  ``--rt``; each cycle does the 6-joint work, the 12 frames are fed between cycles.
+- ``ingest``: frames per second the daemon's drain takes in from a full queue.
+- ``e2e``: see ``firmware_py.control.bench_e2e`` (two processes, udp_multicast, with-netns).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+import uuid
+from collections.abc import Callable
+
+import can
+
+from firmware_py.control.config import RobotConfig, load_config
+from firmware_py.control.loop import ControlLoop
+from firmware_py.control.runner import Runner, RunOptions
+from firmware_py.control.source import CompensationController
+from firmware_py.control.stats import Histogram
+from firmware_py.model import Mode, ModelFile
+from firmware_py.protocol import FrameKind, default_codec
+
+Section = Callable[[bool], dict[str, float]]
+SECTIONS: dict[str, Section] = {}
+
+
+def register(name: str, fn: Section) -> None:
+    """Add a section (e.g. ``diagnose``) to ``firmware-py bench``."""
+    SECTIONS[name] = fn
+
+
+class Feeder:
+    """Stands in for 6 drives: 12 feedback frames (encoder + current) per call, counters
+    advancing, positions moving, so every cycle decodes and computes real values."""
+
+    def __init__(self, bus: can.BusABC, nodes: tuple[int, ...]) -> None:
+        self.bus = bus
+        self.nodes = nodes
+        self.codec = default_codec()
+        self.k = 0
+
+    def frames(self) -> list[can.Message]:
+        c = self.codec
+        k = self.k = self.k + 1
+        out = []
+        for n in self.nodes:
+            q = 0.5 + 0.3 * ((k + n) % 1000) / 1000.0
+            out.append(c.message(FrameKind.ENCODER, n, position=q, velocity=0.1, counter=k & 0xFF))
+            out.append(
+                c.message(
+                    FrameKind.CURRENT,
+                    n,
+                    current=0.8,
+                    bus_voltage=24.0,
+                    temperature=30.0,
+                    counter=k & 0xFF,
+                )
+            )
+        return out
+
+    def feed(self) -> None:
+        for m in self.frames():
+            self.bus.send(m)
+        # the setpoints the loop sent would pile up in this bus's queue: drop them
+        while self.bus.recv(0.0) is not None:
+            pass
+
+
+def six_joint_setup(channel: str | None = None) -> tuple[RobotConfig, ControlLoop, Feeder]:
+    cfg = load_config("six_joints")
+    mf = ModelFile.load(cfg.model)  # type: ignore[arg-type]
+    ctl = CompensationController({n: mf.joint(n) for n in cfg.nodes}, Mode.ZFZG, 1.0)
+    ch = channel or f"bench-{uuid.uuid4().hex}"
+    loop_bus = can.Bus(interface="virtual", channel=ch)
+    feed_bus = can.Bus(interface="virtual", channel=ch)
+    loop = ControlLoop(loop_bus, cfg, ctl)
+    feeder = Feeder(feed_bus, cfg.nodes)
+    feeder.feed()
+    loop.cycle(0.0)  # status frames are not fed: force the running phase for the benchmark
+    _force_running(loop)
+    return cfg, loop, feeder
+
+
+def _force_running(loop: ControlLoop) -> None:
+    from firmware_py.protocol import DriveState
+
+    for j in loop.table.joints.values():
+        j.drive_state = DriveState.ENABLED
+        j.status_cycle = loop.cycle_index
+
+
+def _close(loop: ControlLoop, feeder: Feeder) -> None:
+    loop.bus.shutdown()
+    feeder.bus.shutdown()
+
+
+def bench_codec(quick: bool) -> dict[str, float]:
+    c = default_codec()
+    feeder = Feeder(None, tuple(range(1, 7)))  # type: ignore[arg-type]
+    frames = [(m.arbitration_id, bytes(m.data)) for m in feeder.frames()]
+    n = 2_000 if quick else 20_000
+    t0 = time.perf_counter_ns()
+    for _ in range(n):
+        for fid, data in frames:
+            c.decode(fid, data)
+    t_dec = (time.perf_counter_ns() - t0) / (n * len(frames)) / 1000.0
+    t0 = time.perf_counter_ns()
+    for i in range(n):
+        for node in range(1, 7):
+            c.setpoint(node, 1.234, 1, i)
+    t_enc = (time.perf_counter_ns() - t0) / (n * 6) / 1000.0
+    return {
+        "codec_us_per_frame": (12 * t_dec + 6 * t_enc) / 18.0,
+        "codec_decode_us": t_dec,
+        "codec_encode_setpoint_us": t_enc,
+    }
+
+
+def bench_work(quick: bool) -> dict[str, float]:
+    _, loop, feeder = six_joint_setup()
+    n = 3_000 if quick else 30_000
+    loop.work.reset()
+    try:
+        for k in range(n):
+            feeder.feed()
+            loop.cycle(k * 0.001)
+        assert loop.phase.value == "running", loop.messages
+        assert loop.table.frames >= 12 * n
+    finally:
+        _close(loop, feeder)
+    s = loop.work.summary()
+    return {"work_p50_us": s["p50_us"], "work_p99_us": s["p99_us"], "work_max_us": s["max_us"]}
+
+
+def _run_timed(
+    seconds: float, rt: bool, spin: bool = False
+) -> tuple[Histogram, Histogram, int, str]:
+    cfg, loop, feeder = six_joint_setup()
+    runner = Runner(loop, RunOptions(cfg.rate_hz, seconds, rt, spin, 10), say=lambda s: None)
+    runner.between_cycles.append(feeder.feed)
+    loop.work.reset()
+    try:
+        runner.run()
+    finally:
+        _close(loop, feeder)
+        if rt:  # drop the real-time policy again for the sections that follow
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    rep = runner.rt_report.text() if runner.rt_report else "normal scheduling"
+    return loop.lateness, loop.work, loop.overruns, rep
+
+
+def bench_lateness(quick: bool) -> dict[str, float | str]:
+    seconds = 5.0 if quick else 60.0
+    out: dict[str, float | str] = {"lateness_seconds": seconds}
+    lat, _, over, _ = _run_timed(seconds, rt=False)
+    s = lat.summary()
+    out.update(
+        lateness_p50_us=s["p50_us"],
+        lateness_p99_us=s["p99_us"],
+        lateness_max_us=s["max_us"],
+        overruns_normal=float(over),
+    )
+    lat, work, over, rep = _run_timed(seconds, rt=True)
+    s = lat.summary()
+    out.update(
+        lateness_p50_rt_us=s["p50_us"],
+        lateness_p99_rt_us=s["p99_us"],
+        lateness_max_rt_us=s["max_us"],
+        overruns_60s=float(over) * (60.0 / seconds),
+        rt_got=rep,
+        work_p99_live_us=work.summary()["p99_us"],
+    )
+    lat, _, over, _ = _run_timed(seconds, rt=True, spin=True)
+    s = lat.summary()
+    out.update(
+        lateness_p99_rt_spin_us=s["p99_us"],
+        lateness_max_rt_spin_us=s["max_us"],
+        overruns_rt_spin=float(over),
+    )
+    return out
+
+
+def bench_ingest(quick: bool) -> dict[str, float]:
+    _, loop, feeder = six_joint_setup()
+    n = 20_000 if quick else 200_000
+    best = 0.0
+    try:
+        for _ in range(3):
+            frames: list[can.Message] = []
+            while len(frames) < n:  # fresh counters each round, or they would all be stale
+                frames.extend(feeder.frames())
+            for m in frames:
+                feeder.bus.send(m)
+            before = loop.table.frames
+            t0 = time.perf_counter()
+            loop.cycle(0.0)
+            dt = time.perf_counter() - t0
+            got = loop.table.frames - before
+            best = max(best, got / dt)
+            feeder.feed()
+    finally:
+        _close(loop, feeder)
+    return {"ingest_fps": best}
+
+
+for _name, _fn in (
+    ("codec", bench_codec),
+    ("work", bench_work),
+    ("ingest", bench_ingest),
+    ("lateness", bench_lateness),
+):
+    register(_name, _fn)  # type: ignore[arg-type]

@@ -1,0 +1,186 @@
+"""End-to-end latency with two processes over python-can's ``udp_multicast`` interface.
+
+A feedback frame leaves the emulator; the daemon's next cycle turns it into a setpoint; the
+setpoint arrives back at the emulator. Both ends of that interval are stamped in the emulator
+process (one clock). To tell which feedback caused a setpoint, the daemon runs with an echo
+source that commands (encoder counter of joint 1) mA; everything else is the real loop and
+runner for 6 joints at 1 kHz. Only inside ``with-netns`` (a private namespace with nothing but
+loopback): ``run`` re-executes this module there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import can
+import numpy as np
+
+from firmware_py.control.bus import NETNS_ENV
+from firmware_py.control.config import JointLimits, make_config
+from firmware_py.control.feedback import JointFeedback
+from firmware_py.control.loop import ControlLoop
+from firmware_py.control.runner import Runner, RunOptions
+from firmware_py.protocol import FrameKind, default_codec
+
+GROUP = "239.74.163.2"
+NODES = (1, 2, 3, 4, 5, 6)
+
+
+def with_netns_path() -> Path | None:
+    for cand in (
+        os.environ.get("FWPY_WITH_NETNS"),
+        Path.cwd().parent / "shared" / "tools" / "with-netns",
+        Path(__file__).resolve().parents[3] / "shared" / "tools" / "with-netns",
+        "/work/shared/tools/with-netns",
+    ):
+        if cand and Path(cand).exists():
+            return Path(cand)
+    return None
+
+
+def run(quick: bool) -> dict[str, float | str]:
+    """From outside: re-execute inside with-netns and return its figures (nan if impossible)."""
+    nan = {"e2e_p50_us": math.nan, "e2e_p99_us": math.nan}
+    if os.environ.get(NETNS_ENV):
+        return inner(quick)
+    tool = with_netns_path()
+    if tool is None or shutil.which("ip") is None:
+        return {**nan, "e2e_note": "with-netns not found: two-process latency not measured"}
+    with tempfile.TemporaryDirectory(prefix="fwpy-e2e-") as tmp:
+        out = Path(tmp) / "e2e.json"
+        cmd = [str(tool), sys.executable, "-m", "firmware_py.control.bench_e2e", "inner", str(out)]
+        r = subprocess.run(cmd + (["--quick"] if quick else []), capture_output=True, text=True)
+        if r.returncode != 0 or not out.exists():
+            why = (r.stderr.strip().splitlines() or ["no output"])[-1]
+            return {**nan, "e2e_note": f"with-netns run failed ({r.returncode}): {why}"}
+        return json.loads(out.read_text())
+
+
+class EchoSource:
+    """Commands joint 1 its last encoder counter in mA, so the setpoint names its cause."""
+
+    def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]:
+        c = fb[1].encoder_counter
+        return {1: (c if c >= 0 else 0) * 0.001}
+
+    def finished(self, t: float) -> bool:
+        return False
+
+
+def inner(quick: bool) -> dict[str, float | str]:
+    """Inside the namespace: the probe emulator as a subprocess, the daemon here."""
+    seconds = 3.0 if quick else 10.0
+    with tempfile.TemporaryDirectory(prefix="fwpy-probe-") as tmp:
+        out = Path(tmp) / "probe.json"
+        cmd = [sys.executable, "-m", "firmware_py.control.bench_e2e", "probe", str(out)]
+        probe = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        assert probe.stdout is not None
+        if probe.stdout.readline().strip() != "ready":
+            raise RuntimeError("the probe emulator did not start")
+        cfg = make_config(
+            NODES, limits=JointLimits(slew_A_per_s=1e5), stale_cycles=2000, ramp_down_s=0.001
+        )
+        bus = can.Bus(interface="udp_multicast", channel=GROUP)
+        loop = ControlLoop(bus, cfg, EchoSource())
+        runner = Runner(loop, RunOptions(1000.0, seconds, True, False, 10), say=lambda s: None)
+        try:
+            runner.run()
+        finally:
+            bus.shutdown()
+            probe.send_signal(signal.SIGTERM)
+            probe.wait(timeout=30)
+        lat = np.asarray(json.loads(out.read_text())["latency_us"], float)
+    lat_s = loop.lateness.summary()
+    return {
+        "e2e_p50_us": float(np.percentile(lat, 50)) if len(lat) else math.nan,
+        "e2e_p99_us": float(np.percentile(lat, 99)) if len(lat) else math.nan,
+        "e2e_samples": float(len(lat)),
+        "e2e_daemon_lateness_p99_us": lat_s["p99_us"],
+        "e2e_daemon_overruns": float(loop.overruns),
+        "e2e_rt": runner.rt_report.text() if runner.rt_report else "",
+        "e2e_trips": "; ".join(m for m in loop.messages if "E-STOP" in m) or "none",
+    }
+
+
+class _StampBus:
+    """The probe's bus: stamps joint 1's encoder frames going out and its setpoints coming in."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        c = default_codec()
+        self.bus = bus
+        self.enc = c.frame_id(FrameKind.ENCODER, 1)
+        self.sp = c.frame_id(FrameKind.SETPOINT, 1)
+        self.codec = c
+        self.sent: dict[int, int] = {}
+        self.answered: set[tuple[int, int]] = set()
+        self.latency_us: list[float] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == self.enc:
+            self.sent[msg.data[7]] = time.monotonic_ns()
+        self.bus.send(msg, timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self.bus.recv(timeout)
+        if (
+            msg is not None
+            and msg.arbitration_id == self.sp
+            and len(msg.data) == 4
+            and msg.data[2] & 0x0F == 1  # mode current: not the disable frames
+        ):
+            now = time.monotonic_ns()
+            raw = int.from_bytes(msg.data[:2], "little", signed=True)  # mA
+            t_sent = self.sent.get(raw & 0xFF)
+            key = (raw, t_sent or 0)
+            if t_sent is not None and key not in self.answered:
+                self.answered.add(key)  # only the first setpoint a feedback frame causes
+                self.latency_us.append((now - t_sent) / 1000.0)
+        return msg
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+def probe(out: Path) -> None:
+    from firmware_py.emulator import EmulatorNode, load_scenario
+
+    # latency, not safety, is measured here: a late cycle must not end the run in a timeout
+    sc = load_scenario("teo_shoulder").replace_drive(watchdog_ms=2000.0)
+    bus = _StampBus(can.Bus(interface="udp_multicast", channel=GROUP))
+    node = EmulatorNode(bus, sc, nodes=list(NODES))  # type: ignore[arg-type]
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+    with contextlib.suppress(OSError):  # it stands in for hardware: do not let it starve
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(70))
+    print("ready", flush=True)
+    node.run_realtime(stop)
+    out.write_text(json.dumps({"latency_us": bus.latency_us}))
+    bus.shutdown()
+
+
+def main(argv: list[str]) -> int:
+    if not os.environ.get(NETNS_ENV):
+        print("bench_e2e: only inside with-netns (udp_multicast must not reach the network)")
+        return 2
+    if argv[0] == "probe":
+        probe(Path(argv[1]))
+        return 0
+    res = inner("--quick" in argv)
+    Path(argv[1]).write_text(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
