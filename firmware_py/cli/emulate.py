@@ -185,9 +185,18 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError, TypeError) as e:
         print(f"firmware-py emulate: {e}", file=sys.stderr)
         return 2
-    nodes = (
-        [int(x) for x in args.nodes.split(",")] if args.nodes else list(range(1, args.joints + 1))
-    )
+    try:
+        nodes = (
+            [int(x) for x in args.nodes.split(",")]
+            if args.nodes
+            else list(range(1, args.joints + 1))
+        )
+        bad = [n for n in nodes if n not in default_codec().nodes]
+        if bad or not nodes:
+            raise ValueError(f"nodes {bad or nodes} are not in the DBC (1..16)")
+    except ValueError as e:
+        print(f"firmware-py emulate: --nodes/--joints: {e}", file=sys.stderr)
+        return 2
     if args.interface == "udp_multicast" and not _only_loopback():
         print(
             "firmware-py emulate: udp_multicast would reach the local network; "
