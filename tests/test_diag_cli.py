@@ -13,7 +13,7 @@ from test_diag_synthetic import BASE, make
 
 from firmware_py.cli.main import main
 from firmware_py.data.samples import read_csv, write_csv
-from firmware_py.diagnosis.diagnose import heldout_score, joint_state
+from firmware_py.diagnosis.diagnose import analysis_state, heldout_score
 from firmware_py.model.file import ModelFile
 from firmware_py.model.fit import fit
 
@@ -77,10 +77,10 @@ def test_model_add_then_fit_then_diagnose_and_compare(
     assert main(["model", "add", BASE_ARG, "--model", str(mpath), "--joint", "3"]) == 0
     # fit the base (what `firmware-py fit` does), recording the held-out score
     samples = read_csv(stribeck_csv)
-    _, state, y = joint_state(samples, 3, 0.002)
 
     def refit(note: str) -> None:
         mf = ModelFile.load(mpath)
+        state, y = analysis_state(samples, mf.joints[3], 3)
         fit(mf.joints[3], state, y)
         score = heldout_score(samples, mf.joints[3], 3)
         mf.record(3, note, [str(stribeck_csv)], score.heldout_rms, score.fit_percent)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware_py.data.samples import Samples
-from firmware_py.diagnosis.diagnose import MIN_HELDOUT_GAIN, diagnose, joint_state
+from firmware_py.diagnosis.diagnose import MIN_HELDOUT_GAIN, analysis_state, diagnose
 from firmware_py.model.fit import fit
 from firmware_py.model.model import JointModel
 
@@ -87,7 +87,7 @@ def test_hidden_effect_is_named_and_adding_it_reaches_the_floor(hidden: str) -> 
     # add it (with the shape diagnose found) and refit with the project's fit
     model = JointModel.from_effects(BASE)
     model.terms.append(top.term.copy())
-    _, state, y = joint_state(s, None, 0.002)
+    state, y = analysis_state(s, model)
     fit(model, state, y)
     after = diagnose(s, model)
     assert after.base.heldout_rms <= 0.5 * d.base.heldout_rms, after.summary()

@@ -44,7 +44,7 @@ CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's.
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
 SEPARATION_COSINE = 0.995
 IG_PASSES = 2
-REST_SPEED = 0.002  # rad/s
+REST_SPEED = 0.005  # rad/s: below ~0.3 °/s, stick, breakaway and stick-slip, not sliding friction
 FLOOR_GATE = 1.25  # a base within this factor of the noise floor has nothing left to find
 
 
@@ -553,3 +553,21 @@ def heldout_score(
     kept, its linear coefficients refitted per held-out block): what ``fit`` records in each
     model-file version and what ``compare`` ranks."""
     return diagnose(samples, model, joint, candidates=(), rest_speed=rest_speed).base
+
+
+def analysis_state(
+    samples: Samples,
+    model: JointModel | Sequence[str],
+    joint: int | None = None,
+    rest_speed: float = REST_SPEED,
+    velocity_source: str = "auto",
+    phases: Sequence[str] | None = None,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The state and measured current exactly as ``diagnose`` sees them (rest samples out, the
+    better velocity chosen), for refitting a model on the same footing."""
+    m = model if isinstance(model, JointModel) else JointModel.from_effects(model)
+    _, state, y, _ = _choose_velocity(
+        samples, joint, m, rest_speed, velocity_source, DEFAULT_BLOCKS, phases
+    )
+    state.pop("t", None)
+    return state, y

@@ -6,7 +6,10 @@ gravity). Speed and acceleration are also cut into tails (|qd| above or below ea
 a failure usually owns a whole end of the range. Regimes are ranked as a regression tree picks a
 split of the squared error: (RMS² − RMS_elsewhere²)·n_in·n_out / n, the split that best
 separates large errors from small, so neither a tiny bin nor "almost everything" wins.
-A bin with too few samples is not reported.
+Axes are ranked first, by how much of the squared error's variance equal-count bins of that axis
+explain (the correlation ratio η²): on an identification trajectory position and speed are
+correlated, and the axis that truly carries the failure explains more of it than one that only
+goes along. A bin with too few samples is not reported.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 
 SPEED_EDGES = (0.0, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 1e9)
 QUANTILE_BINS = 6
+STRENGTH_BINS = 8
 MIN_SHARE = 0.01
 MIN_COUNT = 30
 REST_SPEED = 1e-3  # rad/s: "at rest" for direction and gravity regimes
@@ -133,7 +137,38 @@ def regimes(
         quantile_axis(
             "|qdd|", np.abs(np.asarray(state["qdd"], float)), "rad/s²", "{lo} ≤ |qdd| < {hi} {unit}"
         )
-    out.sort(key=lambda g: -g.excess)
+    strength = axis_strength(state, r2, ig)
+    out.sort(key=lambda g: (-strength.get(g.axis, 0.0), -g.excess))
+    return out
+
+
+def _eta2(groups: np.ndarray, r2: np.ndarray) -> float:
+    """Share of the variance of r2 explained by the group means (the correlation ratio η²)."""
+    total = float(np.sum((r2 - r2.mean()) ** 2))
+    if total <= 0:
+        return 0.0
+    _, inv, counts = np.unique(groups, return_inverse=True, return_counts=True)
+    means = np.bincount(inv, weights=r2) / counts
+    return float(np.sum(counts * (means - r2.mean()) ** 2)) / total
+
+
+def axis_strength(
+    state: Mapping[str, np.ndarray], r2: np.ndarray, ig: np.ndarray | None = None
+) -> dict[str, float]:
+    """η² of the squared residual on each regime axis, with the same equal-count bins for all."""
+    qd = np.asarray(state["qd"], float)
+    axes: dict[str, np.ndarray] = {"|qd|": np.abs(qd), "q": np.asarray(state["q"], float)}
+    if "temp" in state and np.ptp(state["temp"]) >= 0.5:
+        axes["temp"] = np.asarray(state["temp"], float)
+    if "qdd" in state:
+        axes["|qdd|"] = np.abs(np.asarray(state["qdd"], float))
+    out = {}
+    for name, x in axes.items():
+        e = np.unique(np.quantile(x, np.linspace(0, 1, STRENGTH_BINS + 1)))
+        out[name] = _eta2(_bins_from_edges(x, e), r2) if len(e) > 2 else 0.0
+    out["direction"] = _eta2(np.sign(np.where(np.abs(qd) > REST_SPEED, qd, 0.0)), r2)
+    if ig is not None and np.any(ig):
+        out["gravity"] = _eta2(np.sign(qd * ig), r2)
     return out
 
 
@@ -142,4 +177,4 @@ def worst_per_axis(found: list[Regime]) -> list[Regime]:
     seen: dict[str, Regime] = {}
     for g in found:
         seen.setdefault(g.axis, g)
-    return sorted(seen.values(), key=lambda g: -g.excess)
+    return list(seen.values())
