@@ -19,6 +19,7 @@ import can
 
 from firmware_py.emulator.drive import DriveFirmware
 from firmware_py.emulator.hand import HandScript
+from firmware_py.emulator.packer import FramePacker
 from firmware_py.emulator.physics import JointPhysics
 from firmware_py.emulator.scenario import Scenario
 from firmware_py.protocol import (
@@ -30,13 +31,15 @@ from firmware_py.protocol import (
 )
 
 _U16 = 65535
+STATUS_SIGNALS = (
+    "state",
+    "timeout_action",
+    "fault_code",
+    "crc_errors",
+    "counter_errors",
+    "frame_errors",
+)
 COOL_MARGIN_K = 5.0  # an over-temperature fault clears only this far below the limit
-
-
-def _clamp(x: float, lo: float, hi: float) -> float:
-    if x != x:  # NaN never goes on the wire
-        return 0.0
-    return lo if x < lo else hi if x > hi else x
 
 
 class EmulatedJoint:
@@ -64,6 +67,16 @@ class EmulatedJoint:
         self._sched_feedback(0)
         self.hand_script: HandScript | None = None
         self.outbox: list[tuple[int, int, can.Message]] = []  # (substep, id, frame)
+        self._enc = FramePacker(codec, FrameKind.ENCODER, node)
+        self._cur = FramePacker(codec, FrameKind.CURRENT, node)
+        self._sta = FramePacker(codec, FrameKind.STATUS, node)
+        for p, names in (
+            (self._enc, ("position", "velocity", "counter")),
+            (self._cur, ("current", "bus_voltage", "temperature", "counter")),
+            (self._sta, STATUS_SIGNALS),
+        ):
+            if p.names != names:  # the packers are positional: the DBC must not have moved
+                raise ValueError(f"DBC frame 0x{p.frame_id:03X} has signals {p.names}")
 
     # --- public state --------------------------------------------------------------------
     @property
@@ -130,28 +143,29 @@ class EmulatedJoint:
         self.hand_script = script
         self.physics.set_hand(script.torque if script else None, t0)
 
-    def _queue(self, now: int, kind: FrameKind, **values: float) -> None:
-        msg = self.codec.message(kind, self.node, timestamp=now / self.substep_hz, **values)
-        self.outbox.append((now, msg.arbitration_id, msg))
+    def _queue(self, now: int, packer: FramePacker, *values: float) -> None:
+        aid = packer.frame_id
+        msg = can.Message(
+            arbitration_id=aid,
+            is_extended_id=False,
+            data=packer.pack(*values),
+            timestamp=now / self.substep_hz,
+        )
+        self.outbox.append((now, aid, msg))
 
     def queue_feedback(self, now: int) -> None:
         ph = self.physics
         self.encoder_counter = (self.encoder_counter + 1) & 0xFF
         self.current_counter = (self.current_counter + 1) & 0xFF
+        # (position, velocity, counter) and (current, bus_voltage, temperature, counter)
+        self._queue(now, self._enc, ph.position_measured, ph.vel_est, self.encoder_counter)
         self._queue(
             now,
-            FrameKind.ENCODER,
-            position=_clamp(ph.position_measured, -200.0, 200.0),
-            velocity=_clamp(ph.vel_est, -80.0, 80.0),
-            counter=self.encoder_counter,
-        )
-        self._queue(
-            now,
-            FrameKind.CURRENT,
-            current=_clamp(ph.take_mean_current(), -30.0, 30.0),
-            bus_voltage=_clamp(ph.p.bus_voltage_V, 0.0, 100.0),
-            temperature=_clamp(ph.temperature, -40.0, 200.0),
-            counter=self.current_counter,
+            self._cur,
+            ph.take_mean_current(),
+            ph.p.bus_voltage_V,
+            ph.temperature,
+            self.current_counter,
         )
 
     def queue_status(self, now: int) -> None:
@@ -159,13 +173,13 @@ class EmulatedJoint:
         c = d.counters
         self._queue(
             now,
-            FrameKind.STATUS,
-            state=int(d.state),
-            timeout_action=int(d.timeout_action),
-            fault_code=int(d.status_fault),
-            crc_errors=min(c["crc_errors"], _U16),
-            counter_errors=min(c["counter_errors"], _U16),
-            frame_errors=min(c["frame_errors"], _U16),
+            self._sta,
+            int(d.state),
+            int(d.timeout_action),
+            int(d.status_fault),
+            min(c["crc_errors"], _U16),
+            min(c["counter_errors"], _U16),
+            min(c["frame_errors"], _U16),
         )
         d.changed = False
 

@@ -1,0 +1,37 @@
+"""Fast packing of the drive's outgoing frames, compiled from the codec's DBC layouts.
+
+The emulator sends two feedback frames per joint per millisecond; the codec's general encoder
+validates every keyword, which costs more than the frame's physics. Here each frame's fields
+are fixed once (order, bit position, scale) from the same DBC layouts, values are clamped to the
+DBC ranges instead of raising, and a test checks the bytes equal the codec's.
+"""
+
+from __future__ import annotations
+
+from firmware_py.protocol import Codec, FrameKind
+
+
+class FramePacker:
+    """Packs one message's signals, given positionally in the layout's order."""
+
+    def __init__(self, codec: Codec, kind: FrameKind, node: int = 0) -> None:
+        lay = codec.layout(kind, node)
+        self.frame_id = lay.frame_id
+        self.dlc = lay.dlc
+        self.names = tuple(s.name for s in lay.signals)
+        self._fields = tuple(
+            (s.start, s.mask, s.scale, s.offset, s.minimum, s.maximum) for s in lay.signals
+        )
+
+    def pack(self, *values: float) -> bytes:
+        """The payload; out-of-range values are clamped, NaN becomes the signal's zero."""
+        raw = 0
+        for (start, mask, scale, offset, lo, hi), v in zip(self._fields, values, strict=True):
+            if v != v:
+                v = 0.0 if lo <= 0.0 <= hi else lo
+            elif v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
+            raw |= (round((v - offset) / scale) & mask) << start  # as the codec rounds
+        return raw.to_bytes(self.dlc, "little")

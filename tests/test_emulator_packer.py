@@ -1,0 +1,51 @@
+"""The emulator's fast frame packers produce the codec's bytes exactly (property test)."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_py.emulator.packer import FramePacker
+from firmware_py.protocol import FrameKind, default_codec
+
+CODEC = default_codec()
+KINDS = (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.STATUS)
+
+
+@st.composite
+def frame(draw: st.DrawFn) -> tuple[FrameKind, int, list[float]]:
+    kind = draw(st.sampled_from(KINDS))
+    node = draw(st.integers(1, 16))
+    values = []
+    for s in CODEC.layout(kind, node).signals:
+        raw = draw(st.integers(0, s.mask))
+        if s.signed and raw >= 1 << (s.length - 1):
+            raw -= 1 << s.length
+        v = raw * s.scale + s.offset
+        v = min(max(v, s.minimum), s.maximum)
+        values.append(v + draw(st.floats(-0.49, 0.49)) * s.scale)  # between two steps
+    return kind, node, values
+
+
+@settings(max_examples=400, deadline=None)
+@given(frame())
+def test_packer_equals_the_codec_on_in_range_values(f: tuple[FrameKind, int, list[float]]) -> None:
+    kind, node, values = f
+    lay = CODEC.layout(kind, node)
+    values = [min(max(v, s.minimum), s.maximum) for v, s in zip(values, lay.signals, strict=True)]
+    expected = CODEC.encode(
+        kind, node, **dict(zip([s.name for s in lay.signals], values, strict=True))
+    )
+    assert FramePacker(CODEC, kind, node).pack(*values) == expected
+
+
+def test_packer_clamps_out_of_range_and_nan_instead_of_raising() -> None:
+    p = FramePacker(CODEC, FrameKind.ENCODER, 1)
+    top = CODEC.encode(FrameKind.ENCODER, 1, position=200.0, velocity=-80.0, counter=255)
+    assert p.pack(1e9, -1e9, 1e6) == top
+    zero = CODEC.encode(FrameKind.ENCODER, 1, position=0.0, velocity=0.0, counter=0)
+    assert p.pack(math.nan, math.nan, math.nan) == zero
+    decoded = CODEC.decode(p.frame_id, p.pack(0.123, -4.5, 7)).values
+    assert decoded["position"] == 0.123 and decoded["velocity"] == -4.5
