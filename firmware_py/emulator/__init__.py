@@ -20,7 +20,8 @@ The drive's state machine and its contract with the daemon are in ``drive``.
 from firmware_py.emulator.drive import DriveFirmware
 from firmware_py.emulator.hand import HandScript, Push, SpringDrag
 from firmware_py.emulator.harness import Rig
-from firmware_py.emulator.node import EmulatedJoint, EmulatorNode
+from firmware_py.emulator.joint import EmulatedJoint
+from firmware_py.emulator.node import EmulatorNode
 from firmware_py.emulator.physics import JointPhysics
 from firmware_py.emulator.scenario import (
     EFFECT_DEFAULTS,

@@ -1,0 +1,211 @@
+"""One emulated drive and its joint: physics, firmware, feedback schedule and an event log.
+
+The joint owns its outgoing frames (sampled at their own sub-step into ``outbox``); the node
+that holds it on a bus decides when they are sent.
+"""
+
+from __future__ import annotations
+
+import math
+
+import can
+
+from firmware_py.emulator.drive import DriveFirmware
+from firmware_py.emulator.hand import HandScript
+from firmware_py.emulator.packer import FramePacker
+from firmware_py.emulator.physics import JointPhysics
+from firmware_py.emulator.scenario import Scenario
+from firmware_py.protocol import Codec, DriveState, FrameKind
+
+_U16 = 65535
+STATUS_SIGNALS = (
+    "state",
+    "timeout_action",
+    "fault_code",
+    "crc_errors",
+    "counter_errors",
+    "frame_errors",
+)
+
+
+class EmulatedJoint:
+    """One drive and its joint: physics, firmware, feedback schedule and an event log."""
+
+    def __init__(self, node: int, scenario: Scenario, codec: Codec, seed: int) -> None:
+        self.node = node
+        self.scenario = scenario
+        self.codec = codec
+        f = scenario.drive.substep_hz
+        self.substep_hz = f
+        self.physics = JointPhysics(scenario.joint, scenario.effects, f, seed=seed)
+        self.events: list[tuple[int, float, str]] = []
+        self._now = 0
+        self.drive = DriveFirmware(
+            scenario.drive, scenario.joint.current_limit_A, f, on_event=self._event
+        )
+        self.encoder_counter = 0
+        self.current_counter = 0
+        self.status_hz = scenario.drive.status_hz
+        self._fb_cfg: tuple[float, bool] = (-1.0, False)
+        self._fb_k = 0
+        self.next_feedback: int | None = None
+        self.next_status: int | None = 0
+        self._sched_feedback(0)
+        self.hand_script: HandScript | None = None
+        self.outbox: list[tuple[int, int, can.Message]] = []  # (substep, id, frame)
+        self._enc = FramePacker(codec, FrameKind.ENCODER, node)
+        self._cur = FramePacker(codec, FrameKind.CURRENT, node)
+        self._sta = FramePacker(codec, FrameKind.STATUS, node)
+        for p, names in (
+            (self._enc, ("position", "velocity", "counter")),
+            (self._cur, ("current", "bus_voltage", "temperature", "counter")),
+            (self._sta, STATUS_SIGNALS),
+        ):
+            if p.names != names:  # the packers are positional: the DBC must not have moved
+                raise ValueError(f"DBC frame 0x{p.frame_id:03X} has signals {p.names}")
+
+    # --- public state --------------------------------------------------------------------
+    @property
+    def q(self) -> float:
+        return self.physics.q
+
+    @property
+    def qd(self) -> float:
+        return self.physics.qd
+
+    @property
+    def q_motor(self) -> float:
+        """Motor-side angle in link radians (θm / N); differs from q only with gear_compliance."""
+        return self.physics.qm
+
+    @property
+    def current(self) -> float:
+        """True winding current [A]."""
+        return self.physics.i
+
+    @property
+    def current_measured(self) -> float:
+        """Last Hall sample [A] (offset, gain error, noise and 1 mA steps included)."""
+        return self.physics.i_meas
+
+    @property
+    def temperature(self) -> float:
+        return self.physics.temperature
+
+    @property
+    def hand_torque(self) -> float:
+        return self.physics.hand_torque
+
+    @property
+    def hand_peak(self) -> float:
+        return self.physics.hand_peak
+
+    @property
+    def velocity_estimate(self) -> float:
+        return self.physics.vel_est
+
+    @property
+    def brake_engaged(self) -> bool:
+        return self.drive.brake
+
+    def event_substeps(self, name: str) -> list[int]:
+        return [s for s, _, n in self.events if n == name]
+
+    # --- internals ---------------------------------------------------------------------
+    def _event(self, name: str) -> None:
+        self.events.append((self._now, self._now / self.substep_hz, name))
+
+    def _sched_feedback(self, now: int) -> None:
+        hz = self.drive.feedback_hz
+        self._fb_cfg = (hz, self.drive.sync_mode)
+        if hz <= 0 or self.drive.sync_mode:
+            self.next_feedback = None
+            return
+        # frame k falls due at round(k·f/hz): exact on average for any rate, e.g. 300 Hz
+        self._fb_k = math.floor(now * hz / self.substep_hz) + 1
+        self.next_feedback = max(now + 1, round(self._fb_k * self.substep_hz / hz))
+
+    def set_hand(self, script: HandScript | None, t0: float) -> None:
+        self.hand_script = script
+        self.physics.set_hand(script.torque if script else None, t0)
+
+    def _queue(self, now: int, packer: FramePacker, *values: float) -> None:
+        aid = packer.frame_id
+        msg = can.Message(
+            arbitration_id=aid,
+            is_extended_id=False,
+            data=packer.pack(*values),
+            timestamp=now / self.substep_hz,
+        )
+        self.outbox.append((now, aid, msg))
+
+    def queue_feedback(self, now: int) -> None:
+        ph = self.physics
+        self.encoder_counter = (self.encoder_counter + 1) & 0xFF
+        self.current_counter = (self.current_counter + 1) & 0xFF
+        # (position, velocity, counter) and (current, bus_voltage, temperature, counter)
+        self._queue(now, self._enc, ph.position_measured, ph.vel_est, self.encoder_counter)
+        self._queue(
+            now,
+            self._cur,
+            ph.take_mean_current(),
+            ph.p.bus_voltage_V,
+            ph.temperature,
+            self.current_counter,
+        )
+
+    def queue_status(self, now: int) -> None:
+        d = self.drive
+        c = d.counters
+        self._queue(
+            now,
+            self._sta,
+            int(d.state),
+            int(d.timeout_action),
+            int(d.status_fault),
+            min(c["crc_errors"], _U16),
+            min(c["counter_errors"], _U16),
+            min(c["frame_errors"], _U16),
+        )
+        d.changed = False
+
+    def after_input(self, now: int) -> None:
+        """After a frame: a state change is announced at once, and the schedule follows."""
+        self._now = now
+        if (self.drive.feedback_hz, self.drive.sync_mode) != self._fb_cfg:
+            self._sched_feedback(now)
+        if self.drive.changed:
+            self.queue_status(now)
+
+    def advance_to(self, now: int, end: int) -> None:
+        """Run the physics from sub-step ``now`` to ``end``, handling events on the way."""
+        ph = self.physics
+        d = self.drive
+        f = self.substep_hz
+        status_period = max(1, round(f / self.status_hz)) if self.status_hz > 0 else 0
+        while now < end:
+            stop = end
+            wd = d.watchdog_deadline()
+            if wd is not None and wd < stop:
+                stop = max(wd, now)
+            if self.next_feedback is not None and self.next_feedback < stop:
+                stop = self.next_feedback
+            if self.next_status is not None and self.next_status < stop:
+                stop = self.next_status
+            if stop > now:
+                ph.advance(stop - now, d.bridge, d.i_cmd, d.brake, now / f)
+                now = stop
+            self._now = now
+            if ph.temperature > ph.p.max_temperature_C and d.state is not DriveState.ESTOP:
+                d.on_overtemperature()
+            d.check_watchdog(now)
+            if self.next_feedback is not None and now >= self.next_feedback:
+                self.queue_feedback(now)
+                self._fb_k += 1
+                self.next_feedback = max(now + 1, round(self._fb_k * f / d.feedback_hz))
+            if self.next_status is not None and now >= self.next_status:
+                self.queue_status(now)
+                self.next_status = now + status_period if status_period else None
+            elif d.changed:
+                self.queue_status(now)
+        self._now = end
