@@ -75,6 +75,21 @@ def bench_diagnosis(sizes: Sequence[int] = DEFAULT_SIZES) -> dict[str, Any]:
     }
 
 
+def bench_section(quick: bool = False) -> dict[str, float]:
+    """Flat figures for ``firmware-py bench``: seconds and peak MB at each size, and the growth
+    exponent. ``quick`` stops at 10⁶ samples (the target size)."""
+    sizes = DEFAULT_SIZES[:2] if quick else DEFAULT_SIZES
+    res = bench_diagnosis(sizes)
+    out: dict[str, float] = {}
+    for row in res["rows"]:
+        tag = f"1e{round(math.log10(row['samples']))}"
+        out[f"diagnose_{tag}_s"] = float(row["seconds"])
+        out[f"diagnose_{tag}_peak_MB"] = float(row["peak_rss_MB"])
+    if res["time_exponent"] is not None:
+        out["diagnose_time_exponent"] = float(res["time_exponent"])
+    return out
+
+
 if __name__ == "__main__":
     import json
 
