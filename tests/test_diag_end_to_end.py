@@ -3,10 +3,9 @@ the daemon drives `identify excite` on the emulator, `diagnose` names stribeck, 
 `fit` refit the model, and the daemon then runs old and new models for the hand-guiding glide
 and hold experiments.
 
-Known gap (xfail, strict): `firmware-py fit` fits every row, at-rest and stick-slip samples
-included, on the drive's lagged velocity, so the Stribeck amplitude it finds is ~10 A and the
-new model does not guide better (glide unchanged, zfzg hold drift worse). `diagnose` leaves those
-rows out; `fit` needs the same footing (``firmware_py.diagnosis.diagnose.analysis_state``).
+`fit` works on diagnose's footing (rows at rest and in stick-slip left out, lag-free velocity
+when it explains the data better); without that its Stribeck amplitude came out near 10 A and
+the new model guided worse.
 """
 
 from __future__ import annotations
@@ -28,7 +27,6 @@ BASE = "offset,gravity,coulomb,viscous,inertia"  # a moving arm always has inert
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.xfail(strict=True, reason="fit does not leave out rest/stick-slip rows (see above)")
 def test_teo_shoulder_hidden_stribeck_end_to_end(tmp_path: Path) -> None:
     run = tmp_path / "run"
     rc = main(

@@ -122,8 +122,11 @@ def run(args: argparse.Namespace) -> int:
             model = JointModel(parse_terms(args.terms))
         else:
             model = ModelFile.load(args.model).joint(args.joint).copy()
-        st = state_for(model, samples)
-        y = samples["i"]
+        state_for(model, samples)  # checks the columns the terms need
+        # diagnose's footing: rows at rest / in stick-slip out, lag-free qd when it fits better
+        from firmware_py.diagnosis.diagnose import analysis_state
+
+        st, y = analysis_state(samples, model, joint)
         result = fit(model, st, y)
         heldout = held_out_rms(model, st, y)
     except (DataError, ModelFileError, ValueError) as e:

@@ -24,13 +24,13 @@ GAP_FACTOR = 3.0
 
 def segments(t: np.ndarray, gap_factor: float = GAP_FACTOR) -> list[slice]:
     """Contiguous runs of samples: a new run starts where the time step exceeds
-    ``gap_factor`` × the median step."""
+    ``gap_factor`` × the median step, or where time goes back (concatenated files)."""
     t = np.asarray(t, float)
     if len(t) < 2:
         return [slice(0, len(t))]
     dt = np.diff(t)
     step = float(np.median(dt))
-    cuts = np.flatnonzero(dt > gap_factor * step) + 1
+    cuts = np.flatnonzero((dt > gap_factor * step) | (dt <= 0)) + 1  # gaps, or a new file
     edges = np.concatenate([[0], cuts, [len(t)]])
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 

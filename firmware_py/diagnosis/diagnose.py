@@ -570,4 +570,5 @@ def analysis_state(
         samples, joint, m, rest_speed, velocity_source, DEFAULT_BLOCKS, phases
     )
     state.pop("t", None)
+    state.pop("ig", None)
     return state, y
