@@ -77,7 +77,7 @@ def data() -> Callable[..., Samples]:
     cache: dict[tuple[str | None, str], Samples] = {}
 
     def get(hidden: str | None, scenario: str = "basic") -> Samples:
-        key = (hidden, scenario)
+        key = (None if hidden == "inertia" else hidden, scenario)  # inertia is always there
         if key not in cache:
             cache[key] = _run(hidden, scenario)
         return cache[key]
