@@ -34,7 +34,7 @@ VOCABULARY = (
     "viscous_nonlinear",
 )
 NEEDS_GRAVITY = ("load_friction",)
-SEARCH_ROWS = 200_000
+SEARCH_ROWS = 50_000
 MIN_TEMP_RANGE_C = 0.5
 MAX_HARMONICS = 4
 STRIBECK_ALPHAS = (1.0, 2.0)
@@ -179,7 +179,7 @@ def _viscous_nonlinear(searcher: Searcher) -> Prepared:
         t = make_term("viscous_nonlinear", powers=powers)
         plain = searcher.sse(t.regressors(searcher.state))
         kneed = make_term("viscous_nonlinear", powers=powers)
-        sse = searcher.search(kneed, "knee_rad_s", 0.0, 0.8 * top, 13, log=False)
+        sse = searcher.search(kneed, "knee_rad_s", 0.0, 0.8 * top, 9, log=False)
         fits.append((plain, 0, t) if plain <= sse else (sse, 1, kneed))
     floor = min(f[0] for f in fits)
     sse, n_hyper, t = next(f for f in fits if f[0] <= (1 + POWERS_TOLERANCE) * floor)

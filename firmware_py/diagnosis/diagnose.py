@@ -192,7 +192,7 @@ def joint_state(
     """One joint's model input (qdd estimated when missing) and measured current; samples with
     |qd| < ``rest_speed`` are dropped (after qdd is estimated on the continuous record). With
     ``velocity_from_q``, qd is re-estimated from q without phase lag (and qdd from that)."""
-    nodes = samples.joints
+    nodes = [int(j) for j in np.unique(samples["joint"])]
     if joint is None:
         if len(nodes) != 1:
             raise DataError(

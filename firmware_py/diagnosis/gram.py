@@ -55,13 +55,17 @@ class BlockGram:
         sc = np.concatenate([np.sqrt(np.mean(e * e, axis=0)) for e in extras])
         sc = np.where(sc > 0, sc, 1.0)
         p, k = x.shape[1], len(sc)
+        offsets = np.cumsum([0] + [e.shape[1] for e in extras])
         B = len(bounds)
         gram = np.zeros((B, p + k, p + k))
         gram[:, :p, :p] = self.gram
         xty = np.zeros((B, p + k))
         xty[:, :p] = self.xty
         for b, sl in enumerate(bounds):
-            eb = np.hstack([e[sl] for e in extras]) / sc
+            eb = np.empty((sl.stop - sl.start, k))
+            for e, a, b_ in zip(extras, offsets[:-1], offsets[1:], strict=True):
+                eb[:, a:b_] = e[sl]
+            eb /= sc
             cross = (x[sl] / self.scale).T @ eb
             gram[b, :p, p:] = cross
             gram[b, p:, :p] = cross.T

@@ -143,13 +143,18 @@ def regimes(
 
 
 def _eta2(groups: np.ndarray, r2: np.ndarray) -> float:
-    """Share of the variance of r2 explained by the group means (the correlation ratio η²)."""
+    """Share of the variance of r2 explained by the group means (the correlation ratio η²);
+    ``groups`` are small integers (bin numbers, signs)."""
     total = float(np.sum((r2 - r2.mean()) ** 2))
     if total <= 0:
         return 0.0
-    _, inv, counts = np.unique(groups, return_inverse=True, return_counts=True)
-    means = np.bincount(inv, weights=r2) / counts
-    return float(np.sum(counts * (means - r2.mean()) ** 2)) / total
+    g = np.asarray(groups, np.int64)
+    g = g - g.min()
+    counts = np.bincount(g)
+    sums = np.bincount(g, weights=r2)
+    used = counts > 0
+    means = sums[used] / counts[used]
+    return float(np.sum(counts[used] * (means - r2.mean()) ** 2)) / total
 
 
 def axis_strength(
@@ -166,9 +171,9 @@ def axis_strength(
     for name, x in axes.items():
         e = np.unique(np.quantile(x, np.linspace(0, 1, STRENGTH_BINS + 1)))
         out[name] = _eta2(_bins_from_edges(x, e), r2) if len(e) > 2 else 0.0
-    out["direction"] = _eta2(np.sign(np.where(np.abs(qd) > REST_SPEED, qd, 0.0)), r2)
+    out["direction"] = _eta2(np.sign(np.where(np.abs(qd) > REST_SPEED, qd, 0.0)).astype(int), r2)
     if ig is not None and np.any(ig):
-        out["gravity"] = _eta2(np.sign(qd * ig), r2)
+        out["gravity"] = _eta2(np.sign(qd * ig).astype(int), r2)
     return out
 
 
