@@ -205,7 +205,7 @@ def joint_state(
     state = dict(s.state())
     if velocity_from_q:
         state["qd"] = velocity(s["t"], s["q"])
-    if "qdd" not in state or velocity_from_q:
+    if not s.has("qdd"):  # a measured qdd is kept; otherwise from the velocity in use
         state["qdd"] = acceleration(s["t"], state["qd"])
     state["t"] = s["t"]
     y = np.asarray(s["i"], float)
