@@ -60,7 +60,7 @@ def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
     axes = [("qd", "qd [rad/s]", qd), ("q", "q [rad]", d.state["q"])]
     if "qdd" in d.state:
         axes.append(("qdd", "qdd [rad/s²]", d.state["qdd"]))
-    if "temp" in d.state and np.ptp(d.state["temp"]) > 0:
+    if "temp" in d.state and np.ptp(d.state["temp"]) >= 0.5:
         axes.append(("temp", "temp [°C]", d.state["temp"]))
     if d.ig is not None and np.any(d.ig):
         axes.append(("ig", "gravity current [A]", d.ig))
