@@ -252,7 +252,8 @@ class EmulatorNode:
             self.flush(late, wall0 - sim0 + skipped)
             loops += 1
             wait = self._next_due() - target
-            msg = self._recv(min(max(wait, 0.0), 0.001))
+            # sleep until a frame arrives or one falls due (the physics needs no wake-ups)
+            msg = self._recv(min(max(wait, 0.0), 0.02))
             while msg is not None:
                 elapsed = time.perf_counter() - wall0
                 self.advance_to_substep(int((sim0 + elapsed - skipped) * f))
