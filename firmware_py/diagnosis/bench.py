@@ -46,6 +46,7 @@ def _peak_rss_mb() -> float:
 
 def bench_diagnosis(sizes: Sequence[int] = DEFAULT_SIZES) -> dict[str, Any]:
     """Time ``diagnose`` (all candidates) at each size: the figures for ``firmware-py bench``."""
+    diagnose(synthetic_samples(20_000), list(BASE))  # warm-up: imports and first-call costs
     rows = []
     for n in sorted(sizes):
         s = synthetic_samples(n)
