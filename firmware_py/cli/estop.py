@@ -13,12 +13,12 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
 import can
 
-from firmware_py.control.bus import BusOpenError, open_bus
 from firmware_py.protocol import Codec, EStopAction, EStopReason, FrameKind, default_codec
 from firmware_py.protocol.enums import ESTOP_SOURCE_OPERATOR_TOOL
 
@@ -40,6 +40,15 @@ def estop_message(
     )
 
 
+def _open(interface: str, channel: str) -> can.BusABC:
+    """Like control.bus.open_bus, without importing the daemon (numpy, the model): an e-stop
+    tool must start fast, also on a slow machine."""
+    if interface == "udp_multicast" and not os.environ.get("WITH_NETNS"):
+        raise OSError("udp_multicast is only allowed inside ../shared/tools/with-netns")
+    kw = {"receive_own_messages": False} if interface == "virtual" else {}
+    return can.Bus(interface=interface, channel=channel, **kw)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clear", action="store_true", help="clear a latched e-stop instead")
     p.add_argument(
@@ -55,8 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        bus = open_bus(args.interface, args.channel)
-    except BusOpenError as e:
+        bus = _open(args.interface, args.channel)
+    except (OSError, can.CanError, ValueError) as e:
         print(f"firmware-py estop: {e}", file=sys.stderr)
         return 1
     try:
