@@ -1,0 +1,86 @@
+"""The emulator as its own process for the two-process tests, reporting on its own step clock.
+
+It runs ``EmulatorNode.run_realtime`` on a SocketCAN channel (the emulator's real-time mode, as
+``firmware-py emulate`` does) and, on SIGTERM, writes a JSON report: every drive event with its
+sub-step, the sub-step of the last accepted setpoint, when EStop frames arrived, and (sub-step,
+q) samples, so the tests judge reactions in the emulator's sub-steps, not in wall time.
+
+usage: python emulator_proc.py CHANNEL NODES FEEDBACK_HZ Q0_RAD OUT_JSON [WATCHDOG_MS]
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+import can
+
+from firmware_py.emulator import EmulatorNode, load_scenario
+from firmware_py.protocol import FrameKind, default_codec
+from firmware_py.sim.experiments import representable
+
+
+def main() -> int:
+    channel, nodes_s, hz_s, q0_s, out = sys.argv[1:6]
+    nodes = [int(n) for n in nodes_s.split(",")]
+    sc = representable(load_scenario("teo_shoulder"))
+    watchdog_ms = float(sys.argv[6]) if len(sys.argv) > 6 else 20.0
+    sc = sc.replace_drive(feedback_hz=float(hz_s), status_hz=25.0, watchdog_ms=watchdog_ms)
+    sc = sc.replace_joint(q_init_rad=float(q0_s))
+    bus = can.Bus(interface="socketcan", channel=channel)
+    node = EmulatorNode(bus, sc, nodes=nodes)
+    estop_id = default_codec().frame_id(FrameKind.ESTOP)
+    estop_rx: list[int] = []
+    handle = node.handle
+
+    def recording_handle(msg: can.Message) -> None:
+        if msg.arbitration_id == estop_id:
+            estop_rx.append(node.substeps)
+        handle(msg)
+
+    node.handle = recording_handle  # type: ignore[method-assign]
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+    samples: list[tuple[int, list[float]]] = []
+
+    def sampler() -> None:
+        while not stop.is_set():
+            samples.append((node.substeps, [j.q for j in node.joints]))
+            time.sleep(0.01)
+
+    threading.Thread(target=sampler, daemon=True).start()
+    with contextlib.suppress(OSError):  # it stands in for hardware, which does not starve
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(70))
+    print("ready", flush=True)
+    node.run_realtime(stop)
+    report = {
+        "substep_hz": node.substep_hz,
+        "substeps": node.substeps,
+        "estop_rx": estop_rx,
+        "samples": samples,
+        "joints": [
+            {
+                "node": j.node,
+                "state": j.drive.state.name,
+                "events": [(s, n) for s, _, n in j.events],
+                "last_feed": j.drive.last_feed,
+                "watchdog_substeps": j.drive.watchdog_substeps,
+                "brake": j.brake_engaged,
+                "counters": dict(j.drive.counters),
+            }
+            for j in node.joints
+        ],
+    }
+    with open(out, "w") as f:
+        json.dump(report, f)
+    bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
