@@ -128,7 +128,7 @@ def test_experiment_refuses_to_resume_after_the_loop_paused() -> None:
         sim.run(0.5)
         fb = sim.loop.table.joints
         n = len(src.samples())
-        # the loop calls again after 0.2 s of silence (as after an e-stop clear)
-        out = src.commands(sim.t + 0.2, fb)
+        # the loop calls again after 2 s of silence (as after an e-stop and its clear)
+        out = src.commands(sim.t + 2.0, fb)
         assert out == {1: 0.0} and "paused" in (src.aborted or "")
         assert len(src.samples()) == n

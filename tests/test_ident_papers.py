@@ -117,19 +117,14 @@ def test_torque_steps_reproduce_seed001_eq20(teo_torque_steps):
     assert {s["taken"] for s in steps} >= {"stabilised", "did not move"}
 
 
-def test_hand_guiding_acceptance_passes_with_the_identified_model(teo_torque_steps, capsys):
+def test_hand_guiding_acceptance_passes_with_the_identified_model(teo_torque_steps):
     """Issue 2's hold, glide and effort criteria, with the identified model instead of the
-    true one (teo_shoulder: gravity, directional Coulomb, directional viscous)."""
+    true one (teo_shoulder: gravity, directional Coulomb, directional viscous). The true
+    model's figures are tests/test_acceptance.py's; `firmware-py demo --json` prints them."""
     sc, osc, steps = teo_torque_steps
-    truth_setup = acceptance_setup()
-    assert set(truth_setup[0].effects) == set(sc.effects)
-    identified = identified_model(osc, steps)
-    got = acceptance_figures(setup=(truth_setup[0], identified))
-    ref = acceptance_figures(setup=truth_setup)
-    with capsys.disabled():
-        print("\nacceptance figure        true model   identified")
-        for k in ref:
-            print(f"{k:<24} {ref[k]:10.4f}   {got[k]:10.4f}")
+    truth_sc, _ = acceptance_setup()
+    assert set(truth_sc.effects) == set(sc.effects)
+    got = acceptance_figures(setup=(truth_sc, identified_model(osc, steps)))
     assert got["hold_drift_deg"] < 0.5
     assert got["off_fall_deg"] > 30.0
     assert got["glide_variation"] < 0.15

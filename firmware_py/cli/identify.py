@@ -36,7 +36,8 @@ from firmware_py.data import write_csv
 from firmware_py.identification.pi import Gains
 from firmware_py.identification.plans import RPM, Swing
 from firmware_py.identification.procedures import PROCEDURES, Options, build
-from firmware_py.identification.source import ExperimentSource, Range
+from firmware_py.identification.source import ExperimentSource, Feedforward, Range
+from firmware_py.model import JointModel, Mode, ModelFile, ModelFileError
 
 DEG = math.pi / 180
 # joint ranges [deg] for the shipped scenarios (the emulated links have no end stops of their own)
@@ -68,6 +69,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--plot", action="store_true", help="write a PNG per fit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--rt", action="store_true", help="live: SCHED_FIFO, mlockall, no GC in loop")
+    p.add_argument(
+        "--velocity-limit", type=float, help="|q̇| that trips the e-stop [rad/s] (plan's top + 1)"
+    )
     g = p.add_argument_group("procedure settings")
     g.add_argument("--poses", type=float, nargs="+", help="oscillate poses [°]")
     g.add_argument("--amplitude", type=float, default=3.0, help="swing half-angle [°] (3)")
@@ -85,6 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--speed-unit", type=float, default=20.0, help="eq. 18's x = v / SPEED_UNIT [r/min] (20)"
     )
+    g.add_argument(
+        "--accel", type=float, default=20.0, help="speed-sweep acceleration [rad/s²] (20)"
+    )
     g.add_argument("--currents", type=float, nargs="+", help="torque-steps currents [A]")
     g.add_argument("--push-seconds", type=float, default=3.0, help="longest push [s] (3)")
     g.add_argument("--seconds", type=float, default=30.0, help="excite length [s] (30)")
@@ -98,6 +106,7 @@ def _options(a: argparse.Namespace) -> Options:
         angle_to=a.angles[1] * DEG,
         angle_step=a.angles[2] * DEG,
         speed_unit=a.speed_unit * RPM,
+        sweep_accel=a.accel,
         push_seconds=a.push_seconds,
         excite_seconds=a.seconds,
         seed=a.seed,
@@ -139,11 +148,9 @@ class _Bar:
             self.bar.close()
 
 
-def _gravity(path: Path | None, joint: int) -> Any:
+def _gravity(path: Path | None, joint: int) -> JointModel | None:
     if path is None:
         return None
-    from firmware_py.model import JointModel, ModelFile
-
     m = ModelFile.load(path).joint(joint)
     return JointModel([t.copy() for t in m.terms if t.group.value == "gravity"])
 
@@ -175,10 +182,7 @@ def run(args: argparse.Namespace) -> int:
         rate = args.rate or (cfg0.rate_hz if cfg0 else 1000.0)
         r = Range(lo * DEG, hi * DEG)
         proc = build(args.procedure, r, _options(args), gravity)
-        ff = None
-        if gravity is not None:
-            gm = gravity
-            ff = lambda q, qd: gm.command(q, qd, 25.0, _gravity_mode())  # noqa: E731
+        ff = gravity_feedforward(gravity) if gravity is not None else None
         source = ExperimentSource(
             args.joint,
             proc.segments,
@@ -189,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
             rate_hz=rate,
             name=args.procedure,
         )
-        limits = experiment_limits(source, velocity=max(proc.max_speed, 1.0) + 1.0, current=5.0)
+        vmax = args.velocity_limit or max(proc.max_speed, 1.0) + 1.0
+        limits = experiment_limits(source, velocity=vmax, current=5.0)
         args.out.mkdir(parents=True, exist_ok=True)
         capture = args.out / f"{args.procedure}.log"
         bar = _Bar(args.quiet, args.procedure)
@@ -226,11 +231,16 @@ def run(args: argparse.Namespace) -> int:
                     args.joint, rate, limits, args.interface, args.channel, args.stale_cycles
                 )
                 out = run_live(
-                    source, cfg, q_start_guess=0.5 * (lo + hi) * DEG, record=capture, progress=bar
+                    source,
+                    cfg,
+                    q_start_guess=0.5 * (lo + hi) * DEG,
+                    record=capture,
+                    progress=bar,
+                    rt=args.rt,
                 )
         finally:
             bar.close()
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, ModelFileError) as e:
         print(f"firmware-py identify: {e}", file=sys.stderr)
         return 2
     csv_path = args.out / f"{args.procedure}.csv"
@@ -238,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"capture: {capture}\nsamples: {csv_path} ({len(out.samples)} rows)")
     if out.aborted:
         print(f"ABORTED after {out.seconds:.1f} s: {out.aborted}", file=sys.stderr)
+        if out.loop_report:
+            print(out.loop_report, file=sys.stderr)
         return 1
     try:
         res = proc.analyse(out.samples)
@@ -266,7 +278,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _gravity_mode() -> Any:
-    from firmware_py.model import Mode
+def gravity_feedforward(model: JointModel) -> Feedforward:
+    """The model's gravity current at q, fed forward under the PI loops."""
 
-    return Mode.GRAVITY
+    def ff(q: float, qd: float) -> float:
+        return model.command(q, qd, 25.0, Mode.GRAVITY)
+
+    return ff

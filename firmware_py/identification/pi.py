@@ -32,7 +32,7 @@ class Gains:
         g = cls()
         base = {
             "kp_vel": g.kp_vel * k,
-            "ki_vel": g.ki_vel * k * k,
+            "ki_vel": g.ki_vel * k**1.5,
             "kp_pos": g.kp_pos * k,
             "ki_pos": g.ki_pos * k,
         }

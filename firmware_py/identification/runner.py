@@ -26,6 +26,7 @@ class RunOutcome:
     planned: float
     capture: Path | None
     trips: list[str]
+    loop_report: str = ""
 
 
 def experiment_limits(
@@ -100,8 +101,10 @@ def run_live(
     q_start_guess: float,
     record: Path | None = None,
     progress: Progress | None = None,
+    rt: bool = False,
 ) -> RunOutcome:
-    """Real time on the configured bus; ramps the current down when the experiment ends."""
+    """Real time on the configured bus; ramps the current down when the experiment ends.
+    ``rt`` asks for SCHED_FIFO, mlockall and no GC in the loop, as ``firmware-py run --rt``."""
     from firmware_py.control.bus import open_bus
     from firmware_py.control.runner import Runner, RunOptions
 
@@ -110,7 +113,9 @@ def run_live(
     recorder = FrameRecorder(record, channel=config.channel) if record else None
     loop = ControlLoop(bus, config, source, recorder=recorder)
     runner = Runner(
-        loop, RunOptions(rate_hz=config.rate_hz, duration_s=planned * 1.5 + 10.0), say=print
+        loop,
+        RunOptions(rate_hz=config.rate_hz, duration_s=planned * 1.5 + 10.0, rt=rt),
+        say=print,
     )
     state = {"k": 0, "ramping": False}
 
@@ -131,7 +136,9 @@ def run_live(
             recorder.close()
         bus.shutdown()
     aborted = source.aborted or (None if source.finished(0.0) else "stopped before the end")
-    return RunOutcome(source.samples(), aborted, source.elapsed, planned, record, _trips(loop))
+    return RunOutcome(
+        source.samples(), aborted, source.elapsed, planned, record, _trips(loop), loop.report()
+    )
 
 
 def default_config(

@@ -23,7 +23,7 @@ from firmware_py.protocol import DriveState
 
 Feedforward = Callable[[float, float], float]  # (q, qd) -> current [A]
 PAUSE_CYCLES = 5  # a gap this long between calls (and at least PAUSE_MIN_S) means the loop
-PAUSE_MIN_S = 0.1  # was stopped; not checked in the first WARMUP_CALLS calls (start-up
+PAUSE_MIN_S = 1.0  # was stopped; not checked in the first WARMUP_CALLS calls (start-up
 WARMUP_CALLS = 100  # stalls of a real-time loop: imports, page faults)
 
 
@@ -136,7 +136,9 @@ class ExperimentSource:
         if self._t0 is None:
             self._t0 = t
             self._advance(t, j.q, j.q)
-        dt = self.dt_default if self._t_last is None else max(t - self._t_last, 1e-6)
+        # a late cycle must not kick the integrators with all the time it lost
+        dt = self.dt_default if self._t_last is None else min(t - self._t_last, 2 * self.dt_default)
+        dt = max(dt, 1e-6)
         self._t_last = t
         seg = self.segments[self._index]
         while seg.done(t - self._seg_t0, j.q, j.qd):

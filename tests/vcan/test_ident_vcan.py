@@ -1,9 +1,12 @@
 """speed-sweep over real SocketCAN (inside ../shared/tools/with-vcan): the emulator is its own
 process (`firmware-py emulate`), and `firmware-py identify` runs the experiment in real time
-through the daemon's loop at 250 Hz, as against a live joint. The checks are on what was
+through the daemon's loop at 100 Hz, as against a live joint. The checks are on what was
 measured (friction current against speed) and on the files written, never on wall time. The
-guest's system calls are ~100× slower than native, so the drive watchdog (100 ms) and the
-loop's stale-feedback limit (12 cycles, 48 ms) are set wider than on a real bus."""
+guest's system calls are ~100× slower than native and a cycle there can take 0.1 s (the host is
+shared), so the drive watchdog (1 s), the loop's stale-feedback limit (250 cycles) and its
+velocity limit (8 rad/s) are far wider than on a real bus, the link has no gravity (a current
+held through a stall then balances friction instead of dropping the link) and the ramps are
+gentle (5 rad/s²): this test is about correctness over SocketCAN, not timing."""
 
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from firmware_py.protocol import FrameKind, default_codec
 pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"
-RATE = 250.0
+RATE = 100.0
 HANG_S = 240.0  # only a hang gets this far (imports and real time in the guest are slow)
 
 
@@ -53,7 +56,8 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
     emu = subprocess.Popen(
         _cli(
             "emulate", "--interface", "socketcan", "--channel", CHANNEL,
-            "--scenario", "jitri_link", "--feedback-hz", str(RATE), "--watchdog-ms", "100",
+            "--scenario", "jitri_link", "--feedback-hz", str(RATE), "--watchdog-ms", "1000",
+            "--effect", "gravity=off",
             "--set", f"friction_curve.scale_pos={1.7 / 1.55}",
             "--set", f"friction_curve.scale_neg={1.4 / 1.55}",
         ),
@@ -76,8 +80,8 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
             _cli(
                 "identify", "speed-sweep", "--joint", "1", "--interface", "socketcan",
                 "--channel", CHANNEL, "--rate", str(RATE), "--range", "-95", "95",
-                "--stale-cycles", "12",
-                "--speeds", "3", "11", "19", "27", "35", "--out", str(out),
+                "--stale-cycles", "250", "--velocity-limit", "8", "--rt",
+                "--speeds", "5", "9", "13", "17", "21", "25", "--accel", "5", "--out", str(out),
                 "--json", str(out / "sweep.json"), "--quiet",
             ),
             capture_output=True, text=True, timeout=HANG_S,
@@ -88,12 +92,12 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
     assert ident.returncode == 0, ident.stdout + ident.stderr
     doc = json.loads((out / "sweep.json").read_text())
     points = doc["points"]
-    assert len(points) == 5
+    assert len(points) == 6
     for p in points:
         assert p["if_A"] == pytest.approx(_eq18(p["speed_rpm"]), rel=0.03), p
     assert doc["fits"]["eq18"]["r2"] > 0.9
     s = read_csv(out / "speed-sweep.csv")
-    assert math.isclose(max(abs(s["qd"])), 35 * 2 * math.pi / 60, rel_tol=0.2)
+    assert math.isclose(max(abs(s["qd"])), 25 * 2 * math.pi / 60, rel_tol=0.2)
     # the raw capture is real SocketCAN traffic, readable by python-can
     n_setpoints = sum(
         1
