@@ -3,10 +3,13 @@ reader, the CSV through the checked reader, model files through the model-file l
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 
 import can
+import numpy as np
 import pytest
 
 from firmware_py.cli.estop import estop_message
@@ -14,6 +17,7 @@ from firmware_py.cli.main import main
 from firmware_py.data import read_csv
 from firmware_py.emulator import load_scenario
 from firmware_py.identification import plans
+from firmware_py.identification.procedures import build
 from firmware_py.identification.runner import default_config, experiment_limits, stop_on_trip
 from firmware_py.identification.source import ExperimentSource, Range
 from firmware_py.model import ModelFile
@@ -29,13 +33,15 @@ def angle_sweep_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     argv = ["identify", "angle-sweep", "--joint", "1", "--sim", "--scenario", "teo_shoulder"]
     argv += ["--angles", "0", "90", "30", "--cycles", "1", "--out", str(out), "--quiet"]
     argv += ["--json", str(out / "fit.json"), "--plot"]
-    return out, argv
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        rc = main(argv)
+    return out, rc, printed.getvalue()
 
 
-def test_identify_writes_capture_csv_json_plot_and_table_1(angle_sweep_run, capsys) -> None:
-    out, argv = angle_sweep_run
-    assert main(argv) == 0
-    printed = capsys.readouterr().out
+def test_identify_writes_capture_csv_json_plot_and_table_1(angle_sweep_run) -> None:
+    out, rc, printed = angle_sweep_run
+    assert rc == 0
     for col in ("angle [°]", "ccw [A]", "cw [A]", "average [A]", "Coulomb [A]"):
         assert col in printed
     s = read_csv(out / "angle-sweep.csv")
@@ -65,7 +71,7 @@ def test_identify_writes_capture_csv_json_plot_and_table_1(angle_sweep_run, caps
 
 
 def test_fit_writes_a_versioned_model_and_appends_history(angle_sweep_run, tmp_path) -> None:
-    out, _ = angle_sweep_run
+    out, _, _ = angle_sweep_run
     model = tmp_path / "model.toml"
     data = str(out / "angle-sweep.csv")
     terms = "gravity,offset,coulomb_directional,viscous"
@@ -132,3 +138,32 @@ def test_experiment_refuses_to_resume_after_the_loop_paused() -> None:
         out = src.commands(sim.t + 2.0, fb)
         assert out == {1: 0.0} and "paused" in (src.aborted or "")
         assert len(src.samples()) == n
+
+
+def test_the_csv_alone_reproduces_the_analysis(angle_sweep_run) -> None:
+    """Phases carry everything the analysis needs: re-analysing the CSV gives the same fit."""
+    out, _, _ = angle_sweep_run
+    doc = json.loads((out / "fit.json").read_text())
+    r = Range(-10 * DEG, 120 * DEG)
+    again = build("angle-sweep", r).analyse(read_csv(out / "angle-sweep.csv"))
+    for name, p in again.fit("eq19").params.items():
+        assert p[0] == pytest.approx(doc["fits"]["eq19"]["params"][name]["value"], rel=1e-6)
+
+
+def test_excite_data_fits_gravity_and_inertia(tmp_path) -> None:
+    """The multi-sine covers the range at speed: a least-squares fit with inertia finds the
+    scenario's gravity and inertia."""
+    argv = ["identify", "excite", "--joint", "1", "--sim", "--scenario", "teo_shoulder"]
+    assert main([*argv, "--seconds", "12", "--out", str(tmp_path), "--quiet"]) == 0
+    s = read_csv(tmp_path / "excite.csv")
+    ex = s["phase"] == "excite"
+    span = np.degrees(np.ptp(s["q"][ex]))
+    assert span > 0.6 * 126  # most of the range less margins
+    model = tmp_path / "m.toml"
+    terms = "gravity,coulomb_directional,viscous,inertia"
+    assert main(["fit", str(tmp_path / "excite.csv"), "--terms", terms, "--out", str(model)]) == 0
+    m = ModelFile.load(model).joint(1)
+    truth = load_scenario("teo_shoulder").truth()
+    assert m.term("gravity").ic == pytest.approx(truth["gravity_current_A"], rel=0.05)
+    j = m.term("inertia").coefs[0]
+    assert j == pytest.approx(truth["inertia"] / truth["kt_link"], rel=0.1)
