@@ -183,6 +183,12 @@ def run(args: argparse.Namespace) -> int:
         r = Range(lo * DEG, hi * DEG)
         proc = build(args.procedure, r, _options(args), gravity)
         ff = gravity_feedforward(gravity) if gravity is not None else None
+        if args.procedure == "torque-steps" and gravity is None:
+            print(
+                "warning: torque-steps without --model: no gravity feed-forward, so on a "
+                "gravity-loaded joint the velocity cannot settle (run oscillate first)",
+                file=sys.stderr,
+            )
         source = ExperimentSource(
             args.joint,
             proc.segments,
