@@ -139,7 +139,36 @@ def bench_work(quick: bool) -> dict[str, float]:
     finally:
         _close(loop, feeder)
     s = loop.work.summary()
-    return {"work_p50_us": s["p50_us"], "work_p99_us": s["p99_us"], "work_max_us": s["max_us"]}
+    out = {"work_p50_us": s["p50_us"], "work_p99_us": s["p99_us"], "work_max_us": s["max_us"]}
+    out.update(_work_without_bus(n))
+    return out
+
+
+def _work_without_bus(n: int) -> dict[str, float]:
+    """The same cycle's own share: decode and ingest 12 frames, check, compute, limit and pack 6
+    setpoints, with python-can's virtual bus (a deep copy per send, a queue per receive) left
+    out. The difference to ``work`` is what the bus interface costs."""
+    _, loop, feeder = six_joint_setup()
+    h = Histogram("work_nobus")
+    table, safety, src = loop.table, loop.safety, loop.source
+    pack = loop._pack
+    try:
+        batches = [feeder.frames() for _ in range(n)]
+        for k, frames in enumerate(batches):
+            t0 = time.perf_counter_ns()
+            cyc = loop.cycle_index = loop.cycle_index + 1
+            for m in frames:
+                table.ingest(m, cyc)
+            safety.check(table.joints, cyc, running=True)
+            cmds = src.commands(k * 0.001, table.joints)
+            for node in loop.nodes:
+                pack.message(node, safety.limit(node, cmds.get(node, 0.0)), 1, k)
+            h.add_ns(time.perf_counter_ns() - t0)
+        assert safety.latched is None, safety.latched
+    finally:
+        _close(loop, feeder)
+    s = h.summary()
+    return {"work_nobus_p50_us": s["p50_us"], "work_nobus_p99_us": s["p99_us"]}
 
 
 def _run_timed(
