@@ -14,6 +14,7 @@ from firmware_py.model import (
     Coulomb,
     Gravity,
     JointModel,
+    LookupTable,
     Mode,
     ModelFile,
     ModelFileError,
@@ -126,6 +127,7 @@ def test_fit_recovers_true_coefficients_and_nonlinear_velocity() -> None:
     assert m.term("stribeck").hyper["vs_rad_s"] == pytest.approx(0.04, rel=0.2)
     assert r.r2 > 0.99 and r.rms < 0.01
     assert np.all(np.isfinite(r.stderr)) and np.all(r.stderr > 0)
+    assert r.warnings == []  # rich data: every term is separable
 
 
 def test_fit_warns_when_terms_cannot_be_separated() -> None:
@@ -134,6 +136,20 @@ def test_fit_warns_when_terms_cannot_be_separated() -> None:
     y = 0.3 + 0.1 * s["qd"]
     r = fit(JointModel.from_effects(["offset", "coulomb", "viscous"]), s, y, search=False)
     assert any("offset" in w and "coulomb" in w for w in r.warnings)
+
+
+def test_fit_warns_when_a_term_is_a_combination_of_others() -> None:
+    """A position table's hat functions sum to one: together they are the offset column,
+    though no single pair of columns looks alike."""
+    s = _state()
+    y = 0.05 + 1.2 * np.cos(s["q"]) + 0.3 * np.tanh(s["qd"] / 0.01)
+    table = LookupTable(axis="q", breakpoints=(-1.2, -0.4, 0.4, 1.2), table_group="static")
+    m = JointModel([Offset(), table, Coulomb()])
+    r = fit(m, s, y, search=False)
+    assert not any(" and " in w for w in r.warnings), r.warnings
+    assert any(w.startswith("offset.offset_A is nearly a combination") for w in r.warnings), (
+        r.warnings
+    )
 
 
 def test_model_file_round_trip_and_history(tmp_path) -> None:

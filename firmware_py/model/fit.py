@@ -23,6 +23,7 @@ from firmware_py.model.terms import Term
 State = Mapping[str, np.ndarray]
 GRAVITY_PASSES = 3
 SEPARATION_CORR = 0.995
+COMBINATION_UNEXPLAINED = 1e-4  # a column 99.99% explained by the others (VIF > 10⁴)
 
 
 @dataclass
@@ -170,26 +171,39 @@ def fit(model: JointModel, s: State, y: np.ndarray, search: bool = True) -> FitR
 def separation_warnings(
     model: JointModel, x: np.ndarray, slices: list[slice], names: list[str]
 ) -> list[str]:
-    """Plain-words warnings for pairs of terms whose regressors this data cannot tell apart."""
-    out = []
-    if x.shape[0] < 3:
+    """Plain-words warnings for terms whose regressors this data cannot tell apart: pairs whose
+    columns point the same way (uncentred cosine, the geometry least squares sees: no implicit
+    intercept), and columns that are nearly a combination of all the other terms' columns."""
+    out: list[str] = []
+    n, p = x.shape
+    if n < 3 or p < 2:
         return out
-    xc = x - x.mean(axis=0)
-    raw = np.sqrt(np.sum(x**2, axis=0))
-    norms = np.sqrt(np.sum(xc**2, axis=0))
-    for i in range(x.shape[1]):
-        for j in range(i + 1, x.shape[1]):
-            ti = next(k for k, sl in enumerate(slices) if sl.start <= i < sl.stop)
-            tj = next(k for k, sl in enumerate(slices) if sl.start <= j < sl.stop)
-            if ti == tj or raw[i] == 0 or raw[j] == 0:
-                continue
-            # uncentred cosine: a constant column is not "uncorrelated" with a near-constant one
-            c = abs(float(x[:, i] @ x[:, j]) / (raw[i] * raw[j]))
-            if norms[i] > 0 and norms[j] > 0:
-                c = max(c, abs(float(xc[:, i] @ xc[:, j]) / (norms[i] * norms[j])))
-            if c > SEPARATION_CORR:
+    owner = np.empty(p, int)
+    for k, sl in enumerate(slices):
+        owner[sl] = k
+    norms = np.sqrt(np.sum(x**2, axis=0))
+    live = norms > 0
+    u = np.zeros_like(x)
+    u[:, live] = x[:, live] / norms[live]
+    cos = np.abs(u.T @ u)
+    flagged: set[int] = set()
+    for i in range(p):
+        for j in range(i + 1, p):
+            if owner[i] != owner[j] and live[i] and live[j] and cos[i, j] > SEPARATION_CORR:
+                flagged |= {i, j}
                 out.append(
                     f"{names[i]} and {names[j]} cannot be separated by this data "
-                    f"(regressors {100 * c:.1f}% alike): their split is arbitrary"
+                    f"(regressors {100 * cos[i, j]:.1f}% alike): their split is arbitrary"
                 )
+    for i in np.flatnonzero(live):
+        others = live & (owner != owner[i])
+        if i in flagged or not others.any():
+            continue
+        coef, *_ = np.linalg.lstsq(u[:, others], u[:, i], rcond=None)
+        unexplained = float(np.sum((u[:, i] - u[:, others] @ coef) ** 2))
+        if unexplained < COMBINATION_UNEXPLAINED:
+            out.append(
+                f"{names[i]} is nearly a combination of the other terms on this data "
+                f"({100 * (1 - unexplained):.1f}% explained by them): its value is unreliable"
+            )
     return out
