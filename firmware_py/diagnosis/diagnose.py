@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ SEPARATION_COSINE = 0.995
 IG_PASSES = 2
 REST_SPEED = 0.005  # rad/s: below ~0.3 °/s, stick, breakaway and stick-slip, not sliding friction
 FLOOR_GATE = 1.25  # a base within this factor of the noise floor has nothing left to find
+PHASE_TRIM_S = 0.1  # s cut from both ends of each selected phase run (see ``phase_mask``)
 
 
 @dataclass
@@ -188,10 +190,12 @@ def joint_state(
     rest_speed: float = 0.0,
     velocity_from_q: bool = False,
     phases: Sequence[str] | None = None,
+    phase_trim_s: float = PHASE_TRIM_S,
 ) -> tuple[int, dict[str, np.ndarray], np.ndarray]:
     """One joint's model input (qdd estimated when missing) and measured current; samples with
     |qd| < ``rest_speed`` are dropped (after qdd is estimated on the continuous record). With
-    ``velocity_from_q``, qd is re-estimated from q without phase lag (and qdd from that)."""
+    ``velocity_from_q``, qd is re-estimated from q without phase lag (and qdd from that). With
+    ``phases``, only those phases are kept, less ``phase_trim_s`` at both ends of each run."""
     nodes = [int(j) for j in np.unique(samples["joint"])]
     if joint is None:
         if len(nodes) != 1:
@@ -213,7 +217,7 @@ def joint_state(
     if phases:
         if not s.has("phase"):
             raise DataError(f"{samples.source}: no phase column to select phases from")
-        keep &= phase_mask(s["phase"], phases)
+        keep &= trim_runs(s["t"], s["phase"], phase_mask(s["phase"], phases), phase_trim_s)
         if not keep.any():
             raise DataError(
                 f"{samples.source}: no samples in phase(s) {', '.join(phases)} "
@@ -226,11 +230,36 @@ def joint_state(
 
 
 def phase_mask(phase: np.ndarray, phases: Sequence[str]) -> np.ndarray:
-    """Rows whose phase is one of ``phases``; a name ending in ``*`` matches as a prefix."""
-    keep = np.zeros(len(phase), bool)
+    """Rows whose phase matches one of ``phases``, shell-style (``fnmatch``): ``slow-c*`` is a
+    prefix, ``*-ccw`` and ``*-cw`` every constant-speed cruise of any plan."""
+    names = phase.astype(str)
+    keep = np.zeros(len(names), bool)
     for p in phases:
-        keep |= np.char.startswith(phase.astype(str), p[:-1]) if p.endswith("*") else phase == p
+        if not any(c in p for c in "*?["):
+            keep |= names == p
+            continue
+        hit = {u for u in np.unique(names).tolist() if fnmatch.fnmatchcase(u, p)}
+        keep |= np.isin(names, list(hit))
     return keep
+
+
+def trim_runs(t: np.ndarray, phase: np.ndarray, keep: np.ndarray, trim_s: float) -> np.ndarray:
+    """``keep`` less the first and last ``trim_s`` of every run of one phase. Why: a
+    constant-speed cruise begins with the speed loop settling from the ramp, and a zero-phase
+    derivative smears the ramps' acceleration into its ends; trimmed, a cruise carries no
+    inertia current, so friction is identified without an inertia term (seed 000 Fig. 8)."""
+    if trim_s <= 0 or not keep.any():
+        return keep
+    t = np.asarray(t, float)
+    change = np.flatnonzero((phase[1:] != phase[:-1]) | (keep[1:] != keep[:-1])) + 1
+    starts = np.r_[0, change]
+    stops = np.r_[change, len(t)]
+    out = keep.copy()
+    for a, b in zip(starts, stops, strict=True):
+        if keep[a]:
+            seg = t[a:b]
+            out[a:b] = (seg - seg[0] >= trim_s) & (seg[-1] - seg >= trim_s)
+    return out
 
 
 VELOCITY_SOURCES = ("auto", "measured", "from_q")
@@ -348,7 +377,10 @@ def diagnose(
     )
     n_all = len(samples.joint(joint))
     if phases:
-        n_all = int(phase_mask(samples.joint(joint)["phase"], phases).sum())
+        sj = samples.joint(joint)
+        n_all = int(
+            trim_runs(sj["t"], sj["phase"], phase_mask(sj["phase"], phases), PHASE_TRIM_S).sum()
+        )
     at_rest = n_all - len(y)
     n = len(y)
     bounds = block_bounds(n, n_blocks)
