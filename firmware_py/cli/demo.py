@@ -10,7 +10,7 @@ With no arguments both sides run in this process, in threads, on python-can's vi
 real time at 500 Hz (two threads share one interpreter lock; if the emulator thread still falls
 behind and the daemon trips on stale feedback, that run is repeated in lock-step and labelled).
 With --interface socketcan --channel vcan0 the emulator runs as its own process
-(`firmware-py emulate`) and the daemon in this one, at 250 Hz by default.
+(`firmware-py emulate`) and the daemon in this one, at 100 Hz by default.
 
 Examples:
   firmware-py demo
@@ -42,6 +42,9 @@ from firmware_py.sim import run_lockstep, run_threaded
 from firmware_py.sim.experiments import acceptance_figures, acceptance_setup
 from firmware_py.sim.session import RunTrace, plot_session, session_hand, session_to_dicts
 
+TWO_PROCESS_RATE_HZ = 100.0  # the vcan guest: system calls ~100x slower than native
+TWO_PROCESS_WATCHDOG_MS = 100.0
+TWO_PROCESS_STALE = 10
 THREADED_RATE_HZ = 500.0  # two Python threads share one GIL: 1 kHz is marginal on a busy machine
 CRITERIA = {
     "hold_drift_deg": ("<", 0.5, "drift over 2 s after release, gravity and lfzg [°]"),
@@ -58,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--xi", type=float, default=0.5, help="friction share in lfzg (0.5)")
     p.add_argument("--interface", default="virtual", help="virtual (one process) or socketcan")
     p.add_argument("--channel", default=None, help="bus channel (vcan0 for socketcan)")
-    p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 250 on vcan)")
+    p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 100 on vcan)")
     p.add_argument("--plot", type=Path, default=Path("demo-results/demo_teo_shoulder.png"))
     p.add_argument("--lockstep", action="store_true", help="run the session in simulated time")
     p.add_argument("--no-figures", action="store_true", help="skip the acceptance experiments")
@@ -150,13 +153,18 @@ def _in_process(sc, model, hand, seconds, mode, args) -> tuple[dict[str, RunTrac
 
 
 def _two_process(sc, model, hand, seconds, mode, args) -> tuple[dict[str, RunTrace], str]:  # noqa: ANN001
-    rate = args.rate or 250.0
+    rate = args.rate or TWO_PROCESS_RATE_HZ
     channel = args.channel or "vcan0"
+    print(
+        f"  two processes at {rate:g} Hz: drive watchdog {TWO_PROCESS_WATCHDOG_MS:g} ms and "
+        f"stale limit {TWO_PROCESS_STALE} cycles, so the slow vcan guest's stalls do not stop it"
+    )
     data = tomllib.loads(Path(sc.source).read_text())
     for name, spec in data.get("effects", {}).items():
         spec["enabled"] = name in sc.effects
     data["hand"] = session_to_dicts(hand)
     data.setdefault("drive", {})["feedback_hz"] = rate
+    data["drive"]["watchdog_ms"] = TWO_PROCESS_WATCHDOG_MS
     runs: dict[str, RunTrace] = {}
     with tempfile.TemporaryDirectory(prefix="fwpy-demo-") as tmp:
         scen = Path(tmp) / "demo_scenario.toml"
@@ -180,9 +188,11 @@ def _one_two_process_run(scen, model, mode, xi, rate, interface, channel, second
         else:
             raise RuntimeError(f"the emulator did not start (exit {emu.wait()})")
         bus = open_bus(interface, channel)
-        cfg = make_config((1,), rate_hz=rate, limits=JointLimits(velocity=3.0))
+        cfg = make_config(
+            (1,), rate_hz=rate, limits=JointLimits(velocity=3.0), stale_cycles=TWO_PROCESS_STALE
+        )
         loop = ControlLoop(bus, cfg, CompensationController({1: model}, mode, xi, rate_hz=rate))
-        runner = Runner(loop, RunOptions(rate_hz=rate, duration_s=seconds), say=lambda s: None)
+        runner = Runner(loop, RunOptions(rate_hz=rate, duration_s=seconds, rt=True), say=print)
         t, q, cur = [], [], []
         t0 = time.monotonic()
 
@@ -197,6 +207,9 @@ def _one_two_process_run(scen, model, mode, xi, rate, interface, channel, second
             runner.run()
         finally:
             bus.shutdown()
+        for msg in loop.messages:
+            if "E-STOP" in msg:
+                print(f"  {mode.value}: {msg}")
     finally:
         emu.terminate()
         emu.wait(timeout=10)
