@@ -1,14 +1,18 @@
 """Diagnosis on emulator data with one hidden effect, each simulated in the emulator's own
 physical form (stiction and a Stribeck curve, tooth-load friction, motor-angle cogging, grease
 thinning as the winding warms, churning past a speed knee), run through the identification
-experiments in lock-step with the daemon. The verdict must be the hidden effect; adding it and
+experiments in lock-step with the daemon. The base model is issue 4's literal
+offset, gravity, coulomb, viscous; the verdict must be the hidden effect; adding it and
 refitting with the project's fit must bring the held-out RMS down by half and to the noise floor.
 
-Two choices of the data, both physical:
+Choices of the data, all physical:
 - The Hall sensor noise is 30 mA per 10 kHz sub-step, as real sensors have (tens of mA), not the
   scenario's near-ideal 3 mA: the 1.5 × noise-floor criterion is about sensor noise.
-- A moving joint always has inertia, so for every effect but ``inertia`` the base model is
-  offset, gravity, coulomb, viscous plus inertia; the ``inertia`` case uses the four alone.
+- A moving joint has inertia, and the base has no inertia term: so, as both seed papers do for
+  friction, every effect but ``inertia`` is identified on constant-speed cruises of speed sweeps
+  (the ``*-ccw``/``*-cw`` phases, trimmed at their ends by the diagnosis), where J·q̈/(Kt·N) is
+  a small fraction of the noise. Each test computes that figure from the scenario's inertia and
+  asserts it, so it says why the data is valid. ``inertia`` itself is found on a fast excite.
 """
 
 from __future__ import annotations
@@ -27,12 +31,14 @@ from firmware_py.model.fit import fit
 from firmware_py.model.model import JointModel
 from firmware_py.sim.lockstep import run_lockstep
 
-pytestmark = pytest.mark.slow  # each dataset is 20–40 s of lock-step simulation
+pytestmark = pytest.mark.slow  # each dataset is 10–20 s of lock-step simulation
 
 BASE4 = ["offset", "gravity", "coulomb", "viscous"]
 HALL_NOISE_A = 0.03
 RANGE = Range(-1.2, 1.2)
 EMULATOR_NAME = {"viscous_nonlinear": "high_speed"}
+CRUISES = ("*-ccw", "*-cw")  # every constant-speed stretch of a sweep, never a ramp
+INERTIA_SHARE = 0.5  # analysed inertia current at most this share of the noise floor (RMS)
 
 
 def _scenario(hidden: str | None, name: str = "basic") -> Scenario:
@@ -45,61 +51,83 @@ def _scenario(hidden: str | None, name: str = "basic") -> Scenario:
             temperature_init_C=25.0,
             heat_capacity_J_K=1.0,
             thermal_resistance_K_W=15.0,
-        )
-        return sc.with_effects(temperature={"k_coulomb_per_K": 0.008, "k_viscous_per_K": 0.01})
+        )  # grease viscosity falls by a few % per K; 1.5 %/K viscous, 1 %/K Coulomb
+        return sc.with_effects(temperature={"k_coulomb_per_K": 0.01, "k_viscous_per_K": 0.015})
     return sc.with_effects(**{EMULATOR_NAME.get(hidden, hidden): True})
 
 
+# log-spaced low speeds separate Stribeck from the rest; many levels keep speed shapes apart
 STRIBECK_SPEEDS = (0.015, 0.025, 0.04, 0.06, 0.1, 0.16, 0.25, 0.4)
-COGGING_PHASES = ("slow-c*",)  # the constant-speed passes, not the approach
+FAST_SPEEDS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
+WIDE_SPEEDS = (0.3, 0.6, 1.0, 1.5)  # long cruises over half the range: gravity load varies
 
 
 def _segments(hidden: str | None) -> list:
+    if hidden == "inertia":  # a fast multi-sine: the only case where q̈ matters
+        return excite(RANGE, seconds=20.0, max_speed=1.5)
     if hidden == "cogging":  # ripple shows in the current only at slow constant speed
         return _swings("slow", 0.0, Swing(amplitude=0.04, speed=0.006, accel=0.5, cycles=1), RANGE)
-    if hidden == "stribeck":  # log-spaced low speeds separate Stribeck from the rest
+    if hidden == "stribeck":
         return speed_sweep(
             STRIBECK_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.02, accel=2.0, cycles=1
         )
-    return excite(RANGE, seconds=30.0, max_speed=1.5)
+    if hidden == "viscous_nonlinear":
+        return speed_sweep(
+            FAST_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.4, accel=8.0, cycles=1
+        )
+    return speed_sweep(
+        WIDE_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.5, accel=8.0, cycles=1
+    )
 
 
-def _run(hidden: str | None, scenario: str = "basic") -> Samples:
+def _phases(hidden: str | None) -> tuple[str, ...] | None:
+    return None if hidden == "inertia" else CRUISES
+
+
+def _run(hidden: str | None, scenario: str = "basic") -> tuple[Samples, Scenario]:
     src = ExperimentSource(1, _segments(hidden), RANGE)
-    run_lockstep(_scenario(hidden, scenario), src, seconds=src.planned_seconds(0.0) + 3.0)
+    sc = _scenario(hidden, scenario)
+    run_lockstep(sc, src, seconds=src.planned_seconds(0.0) + 1.0)
     assert src.aborted is None, src.aborted
-    return src.samples()
+    return src.samples(), sc
 
 
 @pytest.fixture(scope="module")
-def data() -> Callable[..., Samples]:
+def data() -> Callable[..., tuple[Samples, Scenario]]:
     """Each dataset generated once per test module (per worker)."""
-    cache: dict[tuple[str | None, str], Samples] = {}
+    cache: dict[tuple[str | None, str], tuple[Samples, Scenario]] = {}
 
-    def get(hidden: str | None, scenario: str = "basic") -> Samples:
-        key = (None if hidden == "inertia" else hidden, scenario)  # inertia is always there
-        if key not in cache:
-            cache[key] = _run(hidden, scenario)
-        return cache[key]
+    def get(hidden: str | None, scenario: str = "basic") -> tuple[Samples, Scenario]:
+        if (hidden, scenario) not in cache:
+            cache[hidden, scenario] = _run(hidden, scenario)
+        return cache[hidden, scenario]
 
     return get
 
 
-def _base(hidden: str | None) -> list[str]:
-    return BASE4 if hidden == "inertia" else [*BASE4, "inertia"]
+def _inertia_current_rms(s: Samples, sc: Scenario, phases: tuple[str, ...]) -> float:
+    """RMS of J·q̈/(Kt·N) over the samples the diagnosis analyses (true J, Kt, N)."""
+    state, _ = analysis_state(s, BASE4, phases=phases)
+    j = sc.joint
+    return float(np.sqrt(np.mean((j.inertia * state["qdd"] / j.kt_link) ** 2)))
 
 
 HIDDEN = ["stribeck", "load_friction", "cogging", "temperature", "inertia", "viscous_nonlinear"]
 
 
 @pytest.mark.parametrize("hidden", HIDDEN)
-def test_emulated_hidden_effect(data: Callable[..., Samples], hidden: str) -> None:
-    s = data(hidden)
-    base = _base(hidden)
-    phases = COGGING_PHASES if hidden == "cogging" else None
-    d = diagnose(s, base, phases=phases)
+def test_emulated_hidden_effect(data: Callable[..., tuple[Samples, Scenario]], hidden: str) -> None:
+    s, sc = data(hidden)
+    phases = _phases(hidden)
+    d = diagnose(s, BASE4, phases=phases)
+    if phases is not None:  # the base has no inertia term: the data must not need one
+        inertia = _inertia_current_rms(s, sc, phases)
+        print(
+            f"{hidden}: inertia current {1e3 * inertia:.2f} mA RMS, floor {1e3 * d.noise_floor:.2f}"
+        )
+        assert inertia <= INERTIA_SHARE * d.noise_floor, (inertia, d.noise_floor)
     assert d.verdict == hidden, d.summary()
-    model = JointModel.from_effects(base)
+    model = JointModel.from_effects(BASE4)
     model.terms.append(d.candidates[0].term.copy())
     state, y = analysis_state(s, model, phases=phases)
     fit(model, state, y)
@@ -112,12 +140,18 @@ def test_emulated_hidden_effect(data: Callable[..., Samples], hidden: str) -> No
     assert after.verdict == "none", after.summary()
 
 
-def test_emulated_negative_control(data: Callable[..., Samples]) -> None:
-    d = diagnose(data(None), _base(None))
+def test_emulated_negative_control(data: Callable[..., tuple[Samples, Scenario]]) -> None:
+    """No hidden effect, the same cruise data and base as the friction cases: nothing found."""
+    s, sc = data(None)
+    d = diagnose(s, BASE4, phases=CRUISES)
+    assert _inertia_current_rms(s, sc, CRUISES) <= INERTIA_SHARE * d.noise_floor
     assert d.verdict == "none", d.summary()
 
 
-def test_where_report_on_teo_shoulder_at_high_speed(data: Callable[..., Samples]) -> None:
-    d = diagnose(data("viscous_nonlinear", "teo_shoulder"), _base("viscous_nonlinear"))
+def test_where_report_on_teo_shoulder_at_high_speed(
+    data: Callable[..., tuple[Samples, Scenario]],
+) -> None:
+    s, _ = data("viscous_nonlinear", "teo_shoulder")
+    d = diagnose(s, BASE4, phases=CRUISES)
     worst = d.where[0]
     assert worst.axis == "|qd|" and 0.3 <= worst.lo <= 0.8 and np.isinf(worst.hi), d.summary()
