@@ -8,10 +8,11 @@ it is estimated with the zero-phase filter. Nonlinear shape parameters (a Stribe
 found by a bounded search.
 
 The report gives every parameter with its standard error, SSE, R², RMS residual, the condition
-number of the regressor, a held-out RMS over 5 contiguous time blocks, and a plain-words warning
-when the data cannot separate two terms. --out writes a versioned TOML model file that records
-the data it was fitted on; if the file exists, the joint is replaced and a version is appended
-to its history.
+number of the regressor, the held-out RMS exactly as `diagnose` and `compare` score it (the
+diagnosis' contiguous time blocks, one code path, so the history and the ladder agree), and a
+plain-words warning when the data cannot separate two terms. --out writes a versioned TOML
+model file that records the data it was fitted on; if the file exists, the joint is replaced
+and a version is appended to its history.
 
 Examples:
   firmware-py fit runs/oscillate.csv --terms gravity,offset,coulomb_directional --out model.toml
@@ -31,11 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from firmware_py.data import DataError, Samples
+from firmware_py.diagnosis.blocks import DEFAULT_BLOCKS
 from firmware_py.model import JointModel, ModelFile, ModelFileError, fit, make_term
 from firmware_py.model.terms import TERM_TYPES, Coulomb, Term
 
 ALIASES = {"coulomb_directional": lambda: Coulomb(directional=True)}
-HELD_OUT_BLOCKS = 5
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -98,23 +99,6 @@ def state_for(model: JointModel, s: Samples) -> dict[str, np.ndarray]:
     return st
 
 
-def held_out_rms(model: JointModel, st: dict[str, np.ndarray], y: np.ndarray) -> float:
-    """RMS over contiguous time blocks, each predicted by a fit on the others."""
-    n = len(y)
-    if n < 10 * HELD_OUT_BLOCKS:
-        return math.nan
-    edges = np.linspace(0, n, HELD_OUT_BLOCKS + 1).astype(int)
-    sq = 0.0
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        train = np.ones(n, bool)
-        train[a:b] = False
-        m = model.copy()
-        fit(m, {k: v[train] for k, v in st.items()}, y[train], search=False)
-        r = y[a:b] - m.predict({k: v[a:b] for k, v in st.items()})
-        sq += float(r @ r)
-    return math.sqrt(sq / n)
-
-
 def run(args: argparse.Namespace) -> int:
     try:
         samples, joint = load_data(args.data, args.joint)
@@ -124,11 +108,11 @@ def run(args: argparse.Namespace) -> int:
             model = ModelFile.load(args.model).joint(args.joint).copy()
         state_for(model, samples)  # checks the columns the terms need
         # diagnose's footing: rows at rest / in stick-slip out, lag-free qd when it fits better
-        from firmware_py.diagnosis.diagnose import analysis_state
+        from firmware_py.diagnosis.diagnose import analysis_state, heldout_score
 
         st, y = analysis_state(samples, model, joint)
         result = fit(model, st, y)
-        heldout = held_out_rms(model, st, y)
+        heldout = heldout_score(samples, model, joint).heldout_rms
     except (DataError, ModelFileError, ValueError) as e:
         print(f"firmware-py fit: {e}", file=sys.stderr)
         return 1
@@ -136,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     for n in samples.notes:
         print(f"data: {n}")
     print(result.table())
-    print(f"held-out RMS ({HELD_OUT_BLOCKS} contiguous blocks) = {heldout:.4g} A")
+    print(f"held-out RMS ({DEFAULT_BLOCKS} contiguous blocks, as diagnose) = {heldout:.4g} A")
     try:
         mf = ModelFile.load(args.out) if args.out.exists() else ModelFile()
     except ModelFileError as e:
