@@ -65,11 +65,9 @@ def test_oscillate_recovers_ic_and_separates_friction_from_gravity(teo_oscillate
 
 
 def test_speed_sweep_reproduces_seed000_eq18():
-    # jitri_link's friction curve is eq. 18 in x = v / 20 r/min; ccw and cw are scaled to
+    # jitri_link's friction curve is eq. 18 in x = v / 20 r/min; its ccw and cw sit at
     # 1.7 A and 1.4 A (Fig. 8) around it, so (I_ccw − I_cw)/2 follows eq. 18 itself
-    sc = load_scenario("jitri_link").with_effects(
-        friction_curve={"scale_pos": 1.7 / 1.55, "scale_neg": 1.4 / 1.55}
-    )
+    sc = load_scenario("jitri_link")
     opt = Options(speeds=[v * RPM for v in range(1, 42, 4)], speed_unit=20 * RPM)
     res, out = _run(sc, "speed-sweep", JITRI_RANGE, opt, start=-90 * DEG, velocity=6.0)
     cf = res.fit("eq18")

@@ -58,8 +58,6 @@ def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path)
             "emulate", "--interface", "socketcan", "--channel", CHANNEL,
             "--scenario", "jitri_link", "--feedback-hz", str(RATE), "--watchdog-ms", "1000",
             "--effect", "gravity=off",
-            "--set", f"friction_curve.scale_pos={1.7 / 1.55}",
-            "--set", f"friction_curve.scale_neg={1.4 / 1.55}",
         ),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
