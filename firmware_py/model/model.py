@@ -38,6 +38,8 @@ class JointModel:
     is what the loop sends (inertia never, friction scaled by ξ)."""
 
     terms: list[Term] = field(default_factory=list)
+    _plan_key: tuple[int, ...] | None = field(default=None, init=False, repr=False, compare=False)
+    _plan: tuple[tuple[Term, ...], ...] = field(default=(), init=False, repr=False, compare=False)
 
     @classmethod
     def from_effects(cls, effects: Iterable[str]) -> JointModel:
@@ -92,23 +94,38 @@ class JointModel:
         return out
 
     # --- scalar (the control loop) ------------------------------------------------------
+    def _groups(self) -> tuple[tuple[Term, ...], ...]:
+        """Terms split by group, cached until the term list changes (the loop's hot path)."""
+        key = tuple(map(id, self.terms))
+        if self._plan_key != key:
+            by = {g: tuple(t for t in self.terms if t.group is g) for g in Group}
+            self._plan = (
+                by[Group.GRAVITY],
+                by[Group.STATIC],
+                by[Group.FRICTION],
+                by[Group.ELECTRICAL],
+            )
+            self._plan_key = key
+        return self._plan
+
     def command(self, q: float, qd: float, temp: float, mode: Mode, xi: float = 1.0) -> float:
         """Compensation current [A] for one joint, one cycle."""
         if mode is Mode.OFF:
             return 0.0
+        gravity, static, friction, electrical = self._groups()
         ig = 0.0
-        for t in self.terms:
-            if t.group is Group.GRAVITY:
-                ig += t.value(q, qd, temp, 0.0)
+        for t in gravity:
+            ig += t.value(q, qd, temp, 0.0)
         total = ig
+        for t in static:
+            total += t.value(q, qd, temp, ig)
         scale = friction_scale(mode, xi)
-        for t in self.terms:
-            g = t.group
-            if g is Group.STATIC:
-                total += t.value(q, qd, temp, ig)
-            elif scale and g is Group.FRICTION:
-                total += scale * t.value(q, qd, temp, ig)
-            elif scale and g is Group.ELECTRICAL:
+        if scale:
+            f = 0.0
+            for t in friction:
+                f += t.value(q, qd, temp, ig)
+            total += scale * f
+            for t in electrical:
                 total += t.value(q, qd, temp, ig)
         return total
 

@@ -12,6 +12,7 @@ ig [A] (the model's gravity current at q, filled in by the model), i_cmd [A] (ma
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -391,11 +392,12 @@ class LookupTable(Term):
         self.breakpoints = tuple(float(b) for b in self.breakpoints)
         if len(self.breakpoints) < 2 or any(np.diff(self.breakpoints) <= 0):
             raise ValueError("lookup breakpoints must be at least two, strictly increasing")
+        self._group = Group(self.table_group)
         super().__post_init__()
 
     @property
     def group(self) -> Group:  # type: ignore[override]
-        return Group(self.table_group)
+        return self._group
 
     @property
     def coef_names(self) -> tuple[str, ...]:
@@ -414,8 +416,16 @@ class LookupTable(Term):
         return np.column_stack([np.interp(x, self.breakpoints, eye[k]) for k in range(len(eye))])
 
     def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        """Scalar interpolation without numpy: a few hundred ns instead of ~2 µs."""
         x = q if self.axis == "q" else qd
-        return float(np.interp(x, self.breakpoints, self.coefs))
+        bp = self.breakpoints
+        if x <= bp[0]:
+            return float(self.coefs[0])
+        if x >= bp[-1]:
+            return float(self.coefs[-1])
+        k = bisect.bisect_right(bp, x) - 1
+        w = (x - bp[k]) / (bp[k + 1] - bp[k])
+        return float((1.0 - w) * self.coefs[k] + w * self.coefs[k + 1])
 
 
 @dataclass
