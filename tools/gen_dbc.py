@@ -50,6 +50,7 @@ ESTOP_REASONS = {
     5: "drive_fault",
     6: "collision",
     7: "shutdown",
+    8: "position_limit",
 }
 DRIVE_COMMANDS = {
     1: "clear_fault",
@@ -254,7 +255,7 @@ def all_messages(n_joints: int = MAX_JOINTS) -> list[Message]:
             "Emergency stop broadcast, highest priority. Latched by every drive until a clear.",
             (
                 Signal("action", 0, 8, False, 1, 0, 1, 2, "", "Assert or clear.", ESTOP_ACTIONS),
-                Signal("reason", 8, 8, False, 1, 0, 0, 7, "", "Why.", ESTOP_REASONS),
+                Signal("reason", 8, 8, False, 1, 0, 0, 8, "", "Why.", ESTOP_REASONS),
                 Signal(
                     "source",
                     16,

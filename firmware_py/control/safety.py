@@ -98,7 +98,7 @@ class Safety:
             if not lim.q_min <= j.q <= lim.q_max:
                 self.trip(
                     cycle,
-                    EStopReason.UNSPECIFIED,
+                    EStopReason.POSITION_LIMIT,
                     f"joint {node}: q = {j.q:.3f} rad outside [{lim.q_min}, {lim.q_max}]",
                 )
             if running and j.drive_state in PASSIVE:

@@ -50,6 +50,7 @@ class EStopReason(IntEnum):
     DRIVE_FAULT = 5
     COLLISION = 6
     SHUTDOWN = 7
+    POSITION_LIMIT = 8
 
 
 class DriveCommand(IntEnum):
