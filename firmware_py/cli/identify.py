@@ -140,8 +140,8 @@ class _Bar:
 
     def __call__(self, done: float, planned: float) -> None:
         if self.bar is not None:
-            self.bar.total = round(max(planned, done), 1)
-            self.bar.update(round(done - self.bar.n, 3))
+            self.bar.total = max(planned, done)  # never below n: tqdm warns and clamps
+            self.bar.update(done - self.bar.n)
 
     def close(self) -> None:
         if self.bar is not None:
