@@ -8,6 +8,7 @@ tens that cantools' general path takes. A property test checks that both agree b
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -82,6 +83,35 @@ def _split_name(name: str) -> tuple[FrameKind, int]:
     return FrameKind(name), 0
 
 
+RANGE_TOLERANCE = 1e-9
+
+
+def _compile_decoder(layout: MessageLayout) -> Callable[[bytes], dict | tuple]:
+    """A decoder for one message with its bit fields, scales and range checks as constants:
+    straight-line code, about twice as fast as a loop over a field table. It returns the
+    values, or (signal, value, lo, hi) for the first value outside the DBC's range."""
+    lines = ["def decode(data):", "    raw = int.from_bytes(data, 'little')"]
+    consts: dict[str, float] = {}
+    for k, s in enumerate(layout.signals):
+        lines.append(f"    r = (raw >> {s.start}) & {s.mask}")
+        if s.signed:
+            sign = 1 << (s.length - 1)
+            lines.append(f"    if r & {sign}:")
+            lines.append(f"        r -= {sign << 1}")
+        consts[f"sc{k}"], consts[f"of{k}"] = s.scale, s.offset
+        consts[f"lo{k}"], consts[f"hi{k}"] = s.minimum, s.maximum
+        consts[f"lt{k}"] = s.minimum - RANGE_TOLERANCE
+        consts[f"ht{k}"] = s.maximum + RANGE_TOLERANCE
+        lines.append(f"    v{k} = r * sc{k} + of{k}")
+        lines.append(f"    if not lt{k} <= v{k} <= ht{k}:")
+        lines.append(f"        return ({s.name!r}, v{k}, lo{k}, hi{k})")
+    items = ", ".join(f"{s.name!r}: v{k}" for k, s in enumerate(layout.signals))
+    lines.append(f"    return {{{items}}}")
+    namespace: dict[str, object] = dict(consts)
+    exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the DBC layout
+    return namespace["decode"]  # type: ignore[return-value]
+
+
 class Codec:
     """Encode and decode the project's frames; every layout comes from the DBC."""
 
@@ -90,8 +120,8 @@ class Codec:
         self.db = cantools.database.load_file(str(self.dbc_path), strict=True)
         self.by_id: dict[int, MessageLayout] = {}
         self._by_kind: dict[tuple[FrameKind, int], MessageLayout] = {}
-        # decode plan per ID: (layout, dlc, fields) with fields as plain tuples for speed
-        self._plan: dict[int, tuple[MessageLayout, int, tuple[tuple, ...]]] = {}
+        # decode plan per ID: (layout, dlc, decoder compiled from the layout)
+        self._plan: dict[int, tuple[MessageLayout, int, Callable[[bytes], dict | tuple]]] = {}
         for msg in self.db.messages:
             if msg.is_extended_frame or msg.is_fd:
                 raise ValueError(f"{msg.name}: only classic 11-bit frames are supported")
@@ -117,20 +147,7 @@ class Codec:
             layout = MessageLayout(msg.name, msg.frame_id, msg.length, kind, node, tuple(sigs))
             self.by_id[msg.frame_id] = layout
             self._by_kind[(kind, node)] = layout
-            fields = tuple(
-                (
-                    s.name,
-                    s.start,
-                    s.mask,
-                    (1 << (s.length - 1)) if s.signed else 0,
-                    s.scale,
-                    s.offset,
-                    s.minimum,
-                    s.maximum,
-                )
-                for s in sigs
-            )
-            self._plan[msg.frame_id] = (layout, msg.length, fields)
+            self._plan[msg.frame_id] = (layout, msg.length, _compile_decoder(layout))
         self.nodes = sorted({n for (_, n) in self._by_kind if n})
 
     # --- lookup -------------------------------------------------------------------------
@@ -190,22 +207,16 @@ class Codec:
         plan = self._plan.get(arbitration_id)
         if plan is None:
             raise FrameError("unknown_id", f"0x{arbitration_id:03X}")
-        layout, dlc, fields = plan
+        layout, dlc, decoder = plan
         if len(data) != dlc:
             raise FrameError("dlc", f"{layout.name} has DLC {len(data)}, expected {dlc}")
-        raw = int.from_bytes(data, "little")
-        values: dict[str, float] = {}
-        for name, start, mask, sign, scale, offset, lo, hi in fields:
-            r = (raw >> start) & mask
-            if sign and r & sign:
-                r -= sign << 1
-            v = r * scale + offset
-            if v < lo - 1e-9 or v > hi + 1e-9:
-                raise FrameError("range", f"{layout.name}.{name}={v} outside [{lo}, {hi}]")
-            values[name] = v
+        values = decoder(data)
+        if type(values) is tuple:  # (signal, value, lo, hi): outside the DBC's range
+            name, v, lo, hi = values
+            raise FrameError("range", f"{layout.name}.{name}={v} outside [{lo}, {hi}]")
         if layout.kind is FrameKind.SETPOINT and setpoint_crc(arbitration_id, data[:3]) != data[3]:
             raise FrameError("crc", f"{layout.name} CRC mismatch")
-        return Decoded(layout.kind, layout.node, values)
+        return Decoded(layout.kind, layout.node, values)  # type: ignore[arg-type]
 
 
 _default: Codec | None = None
