@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from firmware_py.diagnosis.shortfall import Shortfall, VoltageLimit
 from firmware_py.diagnosis.spectrum import PEAK_RATIO, SpatialSpectrum
 from firmware_py.model.terms import TERM_TYPES, Term, make_term
 
@@ -85,7 +86,12 @@ def separating_experiment(a: str, b: str) -> str:
     return f"{AXIS_EXPERIMENT.get(sa.axis, sa.axis)} and {AXIS_EXPERIMENT.get(sb.axis, sb.axis)}"
 
 
-def skip_reason(effect: str, state: Mapping[str, np.ndarray], base: list[str]) -> str | None:
+def skip_reason(
+    effect: str,
+    state: Mapping[str, np.ndarray],
+    base: list[str],
+    shortfall: Shortfall | None = None,
+) -> str | None:
     """Why ``effect`` cannot be a candidate on this data (None when it can)."""
     if effect == "temperature":
         if "temp" not in state:
@@ -94,6 +100,8 @@ def skip_reason(effect: str, state: Mapping[str, np.ndarray], base: list[str]) -
             return f"temperature varies by less than {MIN_TEMP_RANGE_C} °C"
     if effect == "backemf" and "i_cmd" not in state:
         return "no i_cmd column: back-EMF shows only as commanded vs measured current"
+    if effect == "backemf" and shortfall is not None and not shortfall.found:
+        return shortfall.sentence()
     if effect in NEEDS_GRAVITY and "gravity" not in base:
         return "needs gravity in the model"
     return None
@@ -215,8 +223,13 @@ def prepare(
     searcher: Searcher,
     state: Mapping[str, np.ndarray],
     spectrum: Callable[[], SpatialSpectrum],
+    shortfall: Shortfall | None = None,
 ) -> Prepared:
     """The candidate term for ``effect`` with its shape parameters chosen from the data."""
+    if effect == "backemf" and shortfall is not None and shortfall.found:
+        hyper = {"rho_A_s_per_rad": shortfall.rho_A_s_per_rad, "limit_A": shortfall.limit_A}
+        note = f"voltage knee {shortfall.knee_rad_s:.3g} rad/s at zero current (from i_cmd − i)"
+        return Prepared(VoltageLimit(hyper=hyper), 2, note)
     if effect == "stribeck":
         return _stribeck(searcher)
     if effect == "cogging":

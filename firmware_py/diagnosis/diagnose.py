@@ -35,6 +35,7 @@ from firmware_py.diagnosis.candidates import (
 from firmware_py.diagnosis.gram import BlockGram, heldout_predictions
 from firmware_py.diagnosis.noise import effective_samples, noise_floor
 from firmware_py.diagnosis.regimes import Regime, regimes, worst_per_axis
+from firmware_py.diagnosis.shortfall import Shortfall, VoltageLimit, fit_shortfall
 from firmware_py.diagnosis.spectrum import SpatialSpectrum, spatial_spectrum
 from firmware_py.model.model import JointModel
 from firmware_py.model.terms import Term
@@ -110,6 +111,7 @@ class Diagnosis:
     as_stands: dict[str, float] | None = None
     then: list[str] = field(default_factory=list)
     cogging_peak: dict[str, float] = field(default_factory=dict)
+    shortfall: Shortfall | None = None  # i_cmd − i against a voltage limit, when i_cmd is there
     # arrays for the report (not serialised)
     t: np.ndarray | None = None
     measured: np.ndarray | None = None
@@ -142,6 +144,8 @@ class Diagnosis:
             d["as_stands"] = self.as_stands
         if self.cogging_peak:
             d["spatial_peak"] = self.cogging_peak
+        if self.shortfall is not None:
+            d["drive_shortfall"] = self.shortfall.as_json()
         return d
 
     def summary(self) -> str:
@@ -166,6 +170,8 @@ class Diagnosis:
             lines.append(f" {mark} {c.evidence}")
         for e, why in self.skipped.items():
             lines.append(f"   {e}: not tried ({why})")
+        if self.shortfall is not None:
+            lines.append(f"drive: {self.shortfall.sentence()}")
         lines += [f"warning: {w}" for w in self.warnings]
         if self.verdict == "none":
             lines.append(
@@ -420,14 +426,15 @@ def diagnose(
     skipped: dict[str, str] = {}
     prepared: list[Prepared] = []
     searcher = Searcher(x0, y, s)
+    shortfall = fit_shortfall(s["i_cmd"], y, s["qd"]) if "i_cmd" in s else None
     for effect in candidates:
         if effect in model.effects:
             continue
-        why = skip_reason(effect, s, model.effects)
+        why = skip_reason(effect, s, model.effects, shortfall)
         if why:
             skipped[effect] = why
             continue
-        prepared.append(prepare(effect, searcher, s, spectrum))
+        prepared.append(prepare(effect, searcher, s, spectrum, shortfall))
     extras = [p.term.regressors(s) for p in prepared]
     cols_of: list[list[int]] = []
     col = p0
@@ -458,6 +465,12 @@ def diagnose(
         sig = gain >= MIN_HELDOUT_GAIN and dbic < BIC_THRESHOLD and not at_floor
         params = _params(prep.term, theta[p0:])
         prep.term.coefs = theta[p0:].copy()
+        if isinstance(prep.term, VoltageLimit) and not prep.term.unit_loss():
+            sig = False  # a shortfall column with any other gain is a speed knee, not back-EMF
+            prep.note += (
+                f"; lost {-float(prep.term.coefs[0]):.2g} A per A of shortfall, not one for "
+                "one: the measured current is consistent with the motion"
+            )
         shape = f"; {prep.note}" if prep.note else ""
         evidence = (
             f"{prep.term.effect}: held-out RMS {base_score.heldout_rms:.4g} → {ho_rms:.4g} A "
@@ -545,6 +558,7 @@ def diagnose(
         as_stands=as_stands,
         then=then,
         cogging_peak=peak,
+        shortfall=shortfall,
         t=s["t"],
         measured=y,
         predicted=pred_cv,
