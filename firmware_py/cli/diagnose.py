@@ -12,6 +12,11 @@ examples:
   firmware-py diagnose excite.csv --terms offset,gravity,coulomb,viscous
   firmware-py diagnose excite.csv --model model.toml --joint 1 --json diag.json --report out/
   firmware-py diagnose capture.blf --joint 2 --terms offset,gravity,coulomb,viscous
+  firmware-py diagnose sweep.csv --terms offset,gravity,coulomb,viscous --phase '*-ccw' \
+      --phase '*-cw'        # friction on the cruises alone: no inertia term needed
+
+With i_cmd in the data the drive's shortfall (i_cmd − i against a voltage limit: Kb·N/R and
+V/R) is reported too; back-EMF shows there, never in the measured current itself.
 """
 
 from __future__ import annotations
@@ -43,7 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--phase",
         action="append",
         metavar="NAME",
-        help="only rows of this experiment phase (repeatable; NAME* matches a prefix)",
+        help="only rows of this experiment phase, shell-style (repeatable): '*-ccw' and "
+        "'*-cw' keep every constant-speed cruise of a sweep; each run is trimmed 0.1 s at both "
+        "ends, so friction is analysed where inertia current is negligible",
     )
     p.add_argument(
         "--velocity",
