@@ -12,10 +12,8 @@ import pytest
 from test_diag_synthetic import BASE, make
 
 from firmware_py.cli.main import main
-from firmware_py.data.samples import read_csv, write_csv
-from firmware_py.diagnosis.diagnose import analysis_state, heldout_score
+from firmware_py.data.samples import write_csv
 from firmware_py.model.file import ModelFile
-from firmware_py.model.fit import fit
 
 BASE_ARG = ",".join(BASE)
 
@@ -75,16 +73,11 @@ def test_model_add_then_fit_then_diagnose_and_compare(
 ) -> None:
     mpath = tmp_path / "model.toml"
     assert main(["model", "add", BASE_ARG, "--model", str(mpath), "--joint", "3"]) == 0
-    # fit the base (what `firmware-py fit` does), recording the held-out score
-    samples = read_csv(stribeck_csv)
+    # `firmware-py fit` refits and records the held-out RMS the ladder must agree with
 
     def refit(note: str) -> None:
-        mf = ModelFile.load(mpath)
-        state, y = analysis_state(samples, mf.joints[3], 3)
-        fit(mf.joints[3], state, y)
-        score = heldout_score(samples, mf.joints[3], 3)
-        mf.record(3, note, [str(stribeck_csv)], score.heldout_rms, score.fit_percent)
-        mf.save(mpath)
+        args = ["fit", str(stribeck_csv), "--model", str(mpath), "--joint", "3"]
+        assert main([*args, "--out", str(mpath), "--note", note]) == 0
 
     refit("fit base")
     assert (
