@@ -40,8 +40,10 @@ TARGETS = {
 KEYS = (
     "work_p50_us",
     "work_p99_us",
+    "work_p99_rt_us",
     "lateness_p99_us",
     "lateness_p99_rt_us",
+    "lateness_p99_rt_spin_us",
     "overruns_60s",
     "e2e_p50_us",
     "e2e_p99_us",

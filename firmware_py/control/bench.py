@@ -24,7 +24,7 @@ import can
 
 from firmware_py.control.config import RobotConfig, load_config
 from firmware_py.control.loop import ControlLoop
-from firmware_py.control.runner import Runner, RunOptions
+from firmware_py.control.runner import Runner, RunOptions, request_realtime
 from firmware_py.control.source import CompensationController
 from firmware_py.control.stats import Histogram
 from firmware_py.model import Mode, ModelFile
@@ -126,9 +126,8 @@ def bench_codec(quick: bool) -> dict[str, float]:
     }
 
 
-def bench_work(quick: bool) -> dict[str, float]:
+def _work_cycles(n: int) -> dict[str, float]:
     _, loop, feeder = six_joint_setup()
-    n = 3_000 if quick else 30_000
     loop.work.reset()
     try:
         for k in range(n):
@@ -138,8 +137,26 @@ def bench_work(quick: bool) -> dict[str, float]:
         assert loop.table.frames >= 12 * n
     finally:
         _close(loop, feeder)
-    s = loop.work.summary()
-    out = {"work_p50_us": s["p50_us"], "work_p99_us": s["p99_us"], "work_max_us": s["max_us"]}
+    return loop.work.summary()
+
+
+def bench_work(quick: bool) -> dict[str, float | str]:
+    """Work per cycle under the normal scheduler, then again under SCHED_FIFO as ``--rt`` runs
+    the daemon (other processes on this shared machine then cannot preempt a cycle)."""
+    n = 3_000 if quick else 30_000
+    s = _work_cycles(n)
+    out: dict[str, float | str] = {
+        "work_p50_us": s["p50_us"],
+        "work_p99_us": s["p99_us"],
+        "work_max_us": s["max_us"],
+    }
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    rep = request_realtime(lock_memory=False)
+    try:
+        s = _work_cycles(n)
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
+    out.update(work_p50_rt_us=s["p50_us"], work_p99_rt_us=s["p99_us"], work_rt_got=rep.text())
     out.update(_work_without_bus(n))
     return out
 
