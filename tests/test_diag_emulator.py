@@ -31,7 +31,7 @@ from firmware_py.model.fit import fit
 from firmware_py.model.model import JointModel
 from firmware_py.sim.lockstep import run_lockstep
 
-pytestmark = pytest.mark.slow  # each dataset is 10–20 s of lock-step simulation
+pytestmark = pytest.mark.slow  # 8 datasets of 15–24 s lock-step: ~1 min of CPU in all
 
 BASE4 = ["offset", "gravity", "coulomb", "viscous"]
 HALL_NOISE_A = 0.03
