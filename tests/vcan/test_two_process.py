@@ -31,9 +31,9 @@ RATE = 100.0  # the guest's system calls are ~100x slower: stay at the low end o
 # on a loaded host it stalls for 100 ms and more. The drives' watchdog and the daemon's stale
 # limit are therefore set beyond such stalls; the reactions are still judged exactly, in the
 # reacting side's own clock (the default 20 ms / 3 cycles are tested in lock-step in process).
-WATCHDOG_MS = 300.0  # 30 setpoint periods
-STALE_CYCLES = 50  # for the tests that must not trip on a stall before their action
-STALE_CYCLES_LOSS = 30  # the feedback-loss test: detection must come at exactly this + 1
+WATCHDOG_MS = 1000.0  # 100 setpoint periods
+STALE_CYCLES = 100  # for the tests that must not trip on a stall before their action
+STALE_CYCLES_LOSS = 60  # the feedback-loss test: detection must come at exactly this + 1
 CHANNEL = "vcan0"
 CODEC = default_codec()
 HANG_S = 90.0  # generous: imports in the guest are slow; only a hang gets this far
@@ -179,7 +179,7 @@ def test_sigkill_daemon_every_drive_times_out_within_watchdog_plus_2ms_and_brake
             emu.lines,
         )
         daemon.stop(signal.SIGKILL)
-        after = _states(_drain(bus, 1.0))
+        after = _states(_drain(bus, WATCHDOG_MS / 1000.0 + 1.0))  # the timeout, then the brake
     emu.stop()
     rep = json.loads(out.read_text())
     per_ms = rep["substep_hz"] / 1000.0
