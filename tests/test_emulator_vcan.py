@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,21 +15,10 @@ import pytest
 
 from firmware_py.protocol import DriveState, FrameKind, default_codec
 
-pytestmark = pytest.mark.vcan
-
-
-def _vcan0_or_skip() -> None:
-    if not hasattr(socket, "AF_CAN"):
-        pytest.skip("no AF_CAN in this Python")
-    try:
-        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
-            s.bind(("vcan0",))
-    except OSError as e:
-        pytest.skip(f"no SocketCAN vcan0 here ({e}); run through ../shared/tools/with-vcan")
+pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 
 
 def test_emulator_process_over_socketcan_enables_feeds_back_and_times_out() -> None:
-    _vcan0_or_skip()
     codec = default_codec()
     cmd = [
         sys.executable,

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -20,7 +19,7 @@ import pytest
 
 from firmware_py.protocol import default_codec
 
-pytestmark = pytest.mark.vcan
+pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 
 ROOT = Path(__file__).resolve().parent.parent
 DUMP = ROOT / "tools" / "fw_dump.py"
@@ -29,14 +28,7 @@ PROBE_ID = 0x7FE  # not in the DBC: used only to see that both dumps are listeni
 N_FRAMES = 1000
 
 
-def _vcan0_or_skip() -> None:
-    if not hasattr(socket, "AF_CAN"):
-        pytest.skip("no AF_CAN in this Python")
-    try:
-        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
-            s.bind(("vcan0",))
-    except OSError as e:
-        pytest.skip(f"no SocketCAN vcan0 here ({e}); run through ../shared/tools/with-vcan")
+def _candump_or_skip() -> None:
     if shutil.which("candump") is None:
         pytest.skip("can-utils' candump not found (apt-get install -y can-utils)")
 
@@ -92,7 +84,7 @@ def _send_traffic(bus: can.BusABC) -> int:
 
 
 def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
-    _vcan0_or_skip()
+    _candump_or_skip()
     idle = ["-T", "4000"]
     candump = subprocess.Popen(["candump", "-L", *idle, "vcan0"], stdout=subprocess.PIPE, text=True)
     ours = subprocess.Popen(
@@ -160,7 +152,7 @@ def test_fw_dump_log_equals_candump_and_cantools_decode(tmp_path: Path) -> None:
 
 def test_fw_monitor_beside_live_socketcan_traffic() -> None:
     """fw-monitor as its own process on vcan0 while the controller and the emulator talk."""
-    _vcan0_or_skip()
+    _candump_or_skip()
     from firmware_py.emulator import EmulatorNode, load_scenario
 
     monitor = subprocess.Popen(
@@ -202,7 +194,7 @@ def test_fw_monitor_beside_live_socketcan_traffic() -> None:
 
 def test_fw_dump_any_interface_equals_candump() -> None:
     """Default layout on ``any``: interface names, 29-bit IDs and candump's re-indentation."""
-    _vcan0_or_skip()
+    _candump_or_skip()
     idle = ["-T", "4000"]
     procs = [
         subprocess.Popen(["candump", *idle, "any"], stdout=subprocess.PIPE, text=True),

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,21 +24,11 @@ import pytest
 from firmware_py.data import read_csv
 from firmware_py.protocol import FrameKind, default_codec
 
-pytestmark = pytest.mark.vcan
+pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 
 CHANNEL = "vcan0"
 RATE = 100.0
 HANG_S = 240.0  # only a hang gets this far (imports and real time in the guest are slow)
-
-
-def _vcan0_or_skip() -> None:
-    if not hasattr(socket, "AF_CAN"):
-        pytest.skip("no AF_CAN in this Python")
-    try:
-        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
-            s.bind((CHANNEL,))
-    except OSError as e:
-        pytest.skip(f"no SocketCAN {CHANNEL} here ({e}); run through ../shared/tools/with-vcan")
 
 
 def _cli(*args: str) -> list[str]:
@@ -52,7 +41,6 @@ def _eq18(speed_rpm: float) -> float:
 
 
 def test_speed_sweep_over_socketcan_against_the_emulator_process(tmp_path: Path) -> None:
-    _vcan0_or_skip()
     emu = subprocess.Popen(
         _cli(
             "emulate", "--interface", "socketcan", "--channel", CHANNEL,

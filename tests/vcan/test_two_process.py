@@ -10,7 +10,6 @@ import json
 import math
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -23,7 +22,7 @@ import pytest
 
 from firmware_py.protocol import DriveState, EStopReason, FrameKind, default_codec
 
-pytestmark = pytest.mark.vcan
+pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 
 HERE = Path(__file__).resolve().parent
 RATE = 100.0  # the guest's system calls are ~100x slower: stay at the low end of 100-250 Hz
@@ -37,16 +36,6 @@ STALE_CYCLES_LOSS = 60  # the feedback-loss test: detection must come at exactly
 CHANNEL = "vcan0"
 CODEC = default_codec()
 HANG_S = 90.0  # generous: imports in the guest are slow; only a hang gets this far
-
-
-def _vcan0_or_skip() -> None:
-    if not hasattr(socket, "AF_CAN"):
-        pytest.skip("no AF_CAN in this Python")
-    try:
-        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
-            s.bind((CHANNEL,))
-    except OSError as e:
-        pytest.skip(f"no SocketCAN {CHANNEL} here ({e}); run through ../shared/tools/with-vcan")
 
 
 _LIVE: list[Proc] = []  # every process a test started; the fixture kills what is left
@@ -164,7 +153,6 @@ def _states(frames: list[can.Message]) -> dict[int, list[DriveState]]:
 def test_sigkill_daemon_every_drive_times_out_within_watchdog_plus_2ms_and_brakes(
     tmp_path: Path,
 ) -> None:
-    _vcan0_or_skip()
     _quiet_bus_or_fail()
     nodes = (1, 2)
     emu, out = _emulator(tmp_path, nodes)
@@ -200,7 +188,6 @@ def test_sigkill_daemon_every_drive_times_out_within_watchdog_plus_2ms_and_brake
 def test_kill_emulator_daemon_faults_and_estops_within_stale_plus_one_cycles(
     tmp_path: Path,
 ) -> None:
-    _vcan0_or_skip()
     _quiet_bus_or_fail()
     emu, _ = _emulator(tmp_path, (1,))
     daemon = _daemon(_config(tmp_path, (1,), STALE_CYCLES_LOSS))
@@ -227,7 +214,6 @@ def test_kill_emulator_daemon_faults_and_estops_within_stale_plus_one_cycles(
 
 
 def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> None:
-    _vcan0_or_skip()
     _quiet_bus_or_fail()
     nodes = (1, 2)
     emu, out = _emulator(tmp_path, nodes)
@@ -270,7 +256,6 @@ def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> Non
 
 
 def test_mode_switch_reaches_a_running_daemon(tmp_path: Path) -> None:
-    _vcan0_or_skip()
     _quiet_bus_or_fail()
     emu, _ = _emulator(tmp_path, (1,))
     daemon = _daemon(_config(tmp_path, (1,)))
