@@ -29,7 +29,8 @@ import sys
 import time
 from pathlib import Path
 
-from firmware_py.control import bench, bench_e2e
+from firmware_py.control import bench
+from firmware_py.sim import bench_e2e
 
 TARGETS = {
     "work_p99_us": ("<=", 150.0),

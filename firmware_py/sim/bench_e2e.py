@@ -60,7 +60,7 @@ def run(quick: bool) -> dict[str, float | str]:
         return {**nan, "e2e_note": "with-netns not found: two-process latency not measured"}
     with tempfile.TemporaryDirectory(prefix="fwpy-e2e-") as tmp:
         out = Path(tmp) / "e2e.json"
-        cmd = [str(tool), sys.executable, "-m", "firmware_py.control.bench_e2e", "inner", str(out)]
+        cmd = [str(tool), sys.executable, "-m", "firmware_py.sim.bench_e2e", "inner", str(out)]
         r = subprocess.run(cmd + (["--quick"] if quick else []), capture_output=True, text=True)
         if r.returncode != 0 or not out.exists():
             why = (r.stderr.strip().splitlines() or ["no output"])[-1]
@@ -84,7 +84,7 @@ def inner(quick: bool) -> dict[str, float | str]:
     seconds = 3.0 if quick else 10.0
     with tempfile.TemporaryDirectory(prefix="fwpy-probe-") as tmp:
         out = Path(tmp) / "probe.json"
-        cmd = [sys.executable, "-m", "firmware_py.control.bench_e2e", "probe", str(out)]
+        cmd = [sys.executable, "-m", "firmware_py.sim.bench_e2e", "probe", str(out)]
         probe = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
         assert probe.stdout is not None
         if probe.stdout.readline().strip() != "ready":
