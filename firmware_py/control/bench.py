@@ -150,12 +150,11 @@ def bench_work(quick: bool) -> dict[str, float | str]:
         "work_p99_us": s["p99_us"],
         "work_max_us": s["max_us"],
     }
-    before = os.sched_getscheduler(0), os.sched_getparam(0)
     rep = request_realtime(lock_memory=False)
     try:
         s = _work_cycles(n)
     finally:
-        os.sched_setscheduler(0, before[0], before[1])
+        _drop_realtime()
     out.update(work_p50_rt_us=s["p50_us"], work_p99_rt_us=s["p99_us"], work_rt_got=rep.text())
     out.update(_work_without_bus(n))
     return out
@@ -188,6 +187,12 @@ def _work_without_bus(n: int) -> dict[str, float]:
     return {"work_nobus_p50_us": s["p50_us"], "work_nobus_p99_us": s["p99_us"]}
 
 
+def _drop_realtime() -> None:
+    """Back to the normal scheduler, so the sections that follow are not measured under FIFO."""
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def _run_timed(
     seconds: float, rt: bool, spin: bool = False
 ) -> tuple[Histogram, Histogram, int, str]:
@@ -199,9 +204,8 @@ def _run_timed(
         runner.run()
     finally:
         _close(loop, feeder)
-        if rt:  # drop the real-time policy again for the sections that follow
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if rt:
+            _drop_realtime()
     rep = runner.rt_report.text() if runner.rt_report else "normal scheduling"
     return loop.lateness, loop.work, loop.overruns, rep
 
