@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from firmware_py.control.ingest import COUNTER_MODULO, IngestFn, compile_ingest
 from firmware_py.protocol import (
     Codec,
     DriveState,
@@ -109,9 +110,19 @@ class FeedbackTable:
     frames: int = 0
     estops: list[EStopEvent] = field(default_factory=list)  # unread; the loop drains it
     bus_errors: list[str] = field(default_factory=list)  # unread faults from error frames
+    compiled: bool = True  # the compiled ingest for good feedback frames (False: generic only)
 
     def __post_init__(self) -> None:
         self.joints = {n: JointFeedback(n) for n in self.nodes}
+        # per feedback ID of our joints: straight-line code for a good frame (issue 11)
+        self._fast: dict[int, IngestFn] = {}
+        if self.compiled:
+            for lay in self.codec.by_id.values():
+                j = self.joints.get(lay.node)
+                if j is not None and lay.kind in COUNTER_MODULO:
+                    fn = compile_ingest(self, lay, j, NEVER)
+                    if fn is not None:
+                        self._fast[lay.frame_id] = fn
 
     def ingest(self, msg: can.Message, cycle: int) -> None:
         """Use or count one frame. Never raises."""
@@ -122,7 +133,11 @@ class FeedbackTable:
         if msg.is_remote_frame or msg.is_extended_id:
             self.bad_frames["not_classic_data"] += 1  # (CAN FD data frames are used)
             return
-        self._use(msg.arbitration_id, msg.data, cycle)
+        fid = msg.arbitration_id
+        fast = self._fast.get(fid)
+        if fast is not None and fast(msg.data, cycle):
+            return
+        self._use(fid, msg.data, cycle)
 
     def ingest_raw(self, can_id: int, data: bytes, cycle: int) -> None:
         """The same for a frame read raw from SocketCAN: ``can_id`` with its flag bits."""
@@ -132,6 +147,9 @@ class FeedbackTable:
             return
         if can_id & 0xE0000000:  # extended or remote frame
             self.bad_frames["not_classic_data"] += 1
+            return
+        fast = self._fast.get(can_id)
+        if fast is not None and fast(data, cycle):
             return
         self._use(can_id, data, cycle)
 
@@ -162,20 +180,20 @@ class FeedbackTable:
                 self.ignored_kinds += 1
             return
         if kind is FrameKind.FEEDBACK:  # the packed layouts: q, q̇ and I in one frame
-            step = self._advance(j, "encoder_counter", int(v["counter"]), 16)
+            step = self._advance(j, "encoder_counter", int(v["counter"]), COUNTER_MODULO[kind])
             if not step:
                 return
             self._position(j, v["position"], v["velocity"], step, cycle)
             j.current = v["current"]
             j.encoder_cycle = j.current_cycle = cycle
         elif kind is FrameKind.ENCODER:
-            step = self._advance(j, "encoder_counter", int(v["counter"]), 256)
+            step = self._advance(j, "encoder_counter", int(v["counter"]), COUNTER_MODULO[kind])
             if not step:
                 return
             self._position(j, v["position"], v["velocity"], step, cycle)
             j.encoder_cycle = cycle
         elif kind is FrameKind.CURRENT:
-            if not self._advance(j, "current_counter", int(v["counter"]), 256):
+            if not self._advance(j, "current_counter", int(v["counter"]), COUNTER_MODULO[kind]):
                 return
             j.current = v["current"]
             j.bus_voltage = v["bus_voltage"]

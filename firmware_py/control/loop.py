@@ -170,6 +170,8 @@ class ControlLoop:
             ingest(msg, n)
 
     def _handle_estops(self, n: int) -> None:
+        if not self.table.estops:  # the common case: no list swapped every cycle
+            return
         for ev in self.table.take_estops():
             if ev.action is EStopAction.ASSERT:
                 if self.safety.trip(n, ev.reason, f"e-stop from source {ev.source}", ev.source):
@@ -253,9 +255,15 @@ class ControlLoop:
         if self._ramp_start is not None:
             scale = max(0.0, 1.0 - (self.cycle_index - self._ramp_start) / self._ramp_cycles)
         limit = self.safety.limit
-        for node in self.nodes:
-            i = limit(node, scale * cmds.get(node, 0.0))
-            self._send_setpoint(node, i, SetpointMode.CURRENT)
+        if self._group is not None:  # packed layouts: the cycle's currents, then its frames
+            pending, last, get = self._pending, self.last_cmd, cmds.get
+            for node in self.nodes:
+                pending[node] = last[node] = limit(node, scale * get(node, 0.0))
+            self.last_mode = SetpointMode.CURRENT
+        else:
+            for node in self.nodes:
+                i = limit(node, scale * cmds.get(node, 0.0))
+                self._send_setpoint(node, i, SetpointMode.CURRENT)
         self._flush_setpoints(SetpointMode.CURRENT)
 
     def _send_disabled(self) -> None:

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from firmware_py.control.config import JointLimits, RobotConfig
-from firmware_py.control.feedback import JointFeedback
+from firmware_py.control.feedback import NEVER, JointFeedback
 from firmware_py.protocol import DriveState, EStopReason
 
 ACTIVE = (DriveState.DISABLED, DriveState.ENABLED)  # states a setpoint can drive
@@ -53,6 +53,11 @@ class Safety:
         self.stale_cycles = self.config.stale_cycles
         self._dt = 1.0 / self.config.rate_hz
         self.prev: dict[int, float] = dict.fromkeys(self.limits, 0.0)
+        # per joint for the feedback checks: (node, limits, the position-jump threshold)
+        self._plan = [
+            (n, lim, JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S)
+            for n, lim in self.limits.items()
+        ]
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
 
@@ -85,15 +90,25 @@ class Safety:
         """Run every feedback check for this cycle; returns the trip if one happened now.
         ``running``: the drives were enabled, so a drive that went passive is a fault."""
         before = self.latched
-        for node, lim in self.limits.items():
+        armed, stale = self.armed, self.stale_cycles
+        for node, lim, jump in self._plan:
             j = fb[node]
             q_rate, qd_rate = j.q_rate, j.qd_rate
             j.q_rate = j.qd_rate = 0.0
-            fresh = j.seen and j.age(cycle) <= self.stale_cycles
-            if node not in self.armed:
+            e, c = j.encoder_cycle, j.current_cycle  # JointFeedback.seen and .age, inline
+            fresh = e != NEVER and c != NEVER and cycle - (e if e < c else c) <= stale
+            if node not in armed:
                 if fresh:
-                    self.armed.add(node)
+                    armed.add(node)
                 continue
+            if fresh and (
+                q_rate <= jump
+                and qd_rate <= lim.accel
+                and -lim.velocity <= j.qd <= lim.velocity
+                and lim.q_min <= j.q <= lim.q_max
+                and (not running or j.drive_state not in PASSIVE)
+            ):
+                continue  # the common case: nothing to say (each test below again, in order)
             if not fresh:
                 self.trip(
                     cycle,
@@ -102,7 +117,7 @@ class Safety:
                     f"(limit {self.stale_cycles})",
                 )
                 continue
-            if q_rate > JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S:
+            if q_rate > jump:
                 self.trip(
                     cycle,
                     EStopReason.FEEDBACK_IMPLAUSIBLE,
@@ -161,11 +176,12 @@ class Safety:
     def ready(self, fb: Mapping[int, JointFeedback]) -> bool:
         """The latch is open, every joint has fresh feedback and its drive last reported
         disabled or enabled: setpoints may enable the drives."""
-        return (
-            self.latched is None
-            and len(self.armed) == len(self.limits)
-            and all(fb[n].drive_state in ACTIVE for n in self.limits)
-        )
+        if self.latched is not None or len(self.armed) != len(self.limits):
+            return False
+        for n in self.limits:  # noqa: SIM110 - a loop, not all(generator): it runs every cycle
+            if fb[n].drive_state not in ACTIVE:
+                return False
+        return True
 
     # --- commands ---------------------------------------------------------------------------
     def check_commands(self, cycle: int, cmds: Mapping[int, float]) -> bool:

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import can
 
-from firmware_py.protocol import Codec, FrameKind, setpoint_crc
+from firmware_py.protocol import Codec, FrameKind
+from firmware_py.protocol.crc import CRC8_TABLE, crc_from, id_crc_state
 
 
 class SetpointPacker:
     def __init__(self, codec: Codec, nodes: tuple[int, ...]) -> None:
         self._plan: dict[
-            int, tuple[int, float, float, int, int, int, float, float, int, int, int]
+            int, tuple[int, float, float, int, int, int, float, float, int, int, int, int]
         ] = {}
         for n in nodes:
             lay = codec.layout(FrameKind.SETPOINT, n)
@@ -34,6 +35,7 @@ class SetpointPacker:
                 ctr.start,
                 mode.mask,
                 ctr.mask,
+                id_crc_state(lay.frame_id),
             )
 
     def message(self, node: int, current: float, mode: int, counter: int) -> can.Message:
@@ -43,7 +45,8 @@ class SetpointPacker:
 
     def payload(self, node: int, current: float, mode: int, counter: int) -> tuple[int, bytes]:
         """(ID, payload) of the setpoint frame, for the raw SocketCAN path."""
-        fid, scale, offset, start, mask, m_start, lo, hi, c_start, m_mask, c_mask = self._plan[node]
+        plan = self._plan[node]
+        fid, scale, offset, start, mask, m_start, lo, hi, c_start, m_mask, c_mask, crc0 = plan
         if current < lo:
             current = lo
         elif current > hi:
@@ -51,7 +54,7 @@ class SetpointPacker:
         raw = (round((current - offset) / scale) & mask) << start
         raw |= (mode & m_mask) << m_start | (counter & c_mask) << c_start
         body = raw.to_bytes(3, "little")
-        return fid, body + bytes((setpoint_crc(fid, body),))
+        return fid, body + bytes((crc_from(crc0, body),))
 
 
 LAYOUTS = ("separate", "packed", "fd")
@@ -96,14 +99,20 @@ class GroupPacker:
                 raise ValueError(f"{lay.name}: no byte-aligned 8-bit CRC")
             self.frames.append((lay.frame_id, lay.dlc, lay.is_fd, slots, ctr.start))
             self._masks.append(ctr.mask)
-        self._crc_byte = {lay.frame_id: lay.crc_byte for lay, _, _ in lays}
+        # per frame: (CRC byte, CRC register after the ID, zero padding after the CRC)
+        self._tail = [
+            (lay.crc_byte, id_crc_state(lay.frame_id), bytes(lay.dlc - lay.crc_byte - 1))
+            for lay, _, _ in lays
+        ]
         self.counters = [0] * len(self.frames)
 
     def payloads(self, currents: dict[int, float], mode: int) -> list[tuple[int, bool, bytes]]:
         """(ID, is_fd, payload) per frame; currents outside a slot's range are clamped."""
         out = []
-        for k, (fid, dlc, fd, slots, c_start) in enumerate(self.frames):
-            c = self.counters[k] = (self.counters[k] + 1) & self._masks[k]
+        counters, masks, tail = self.counters, self._masks, self._tail
+        m = mode & 1
+        for k, (fid, _, fd, slots, c_start) in enumerate(self.frames):
+            c = counters[k] = (counters[k] + 1) & masks[k]
             raw = c << c_start
             for node, (start, mask, scale, offset, lo, hi), m_start in slots:
                 i = currents.get(node, 0.0)
@@ -111,10 +120,12 @@ class GroupPacker:
                     i = lo
                 elif i > hi:
                     i = hi
-                raw |= (round((i - offset) / scale) & mask) << start | (mode & 1) << m_start
-            b = self._crc_byte[fid]
+                raw |= (round((i - offset) / scale) & mask) << start | m << m_start
+            b, crc, pad = tail[k]
             body = raw.to_bytes(b, "little")
-            out.append((fid, fd, body + bytes((setpoint_crc(fid, body),)) + bytes(dlc - b - 1)))
+            for x in body:
+                crc = CRC8_TABLE[crc ^ x]
+            out.append((fid, fd, body + bytes((crc ^ 0xFF,)) + pad))
         return out
 
     def messages(self, currents: dict[int, float], mode: int) -> list[can.Message]:

@@ -5,13 +5,15 @@ experiments (PI loops, constant-torque steps) plug into the same daemon."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Protocol, runtime_checkable
 
-from firmware_py.control.feedback import JointFeedback
+from firmware_py.control.feedback import NEVER, JointFeedback
 from firmware_py.control.shaping import FrictionShaping, ShapingState
 from firmware_py.model import JointModel, Mode, friction_scale
 from firmware_py.model.compiled import compile_models
+
+_OFF = Mode.OFF
 
 
 @runtime_checkable
@@ -46,6 +48,7 @@ class CompensationController:
         self.refresh()
         self.mode = Mode.OFF
         self.xi = 1.0
+        self._scale_for: tuple[Mode, float, float] = (Mode.OFF, 1.0, 0.0)
         self.set_mode(mode, xi)
 
     def set_mode(self, mode: Mode | str, xi: float | None = None) -> None:
@@ -61,30 +64,86 @@ class CompensationController:
         self._compiled = compile_models(self.models)
         self._nodes = self._compiled.nodes
         self._shapers = [self._shape[n] for n in self._nodes]
+        # per joint: (node, shaper, its tanh width when the shaping is only w = tanh(|q̇|/width)
+        # (no filter, no deadband: computed inline, the same expression), else None)
+        self._plan = [
+            (n, sh, sh.width if sh.alpha == 1.0 and sh.deadband <= 0.0 and sh.width > 0.0 else None)
+            for n, sh in zip(self._nodes, self._shapers, strict=True)
+        ]
         self._x = [0.0] * (4 * len(self._nodes))
+        self._gather = _compile_gather(self._plan)
+
+    def _friction_scale(self) -> float:
+        """ξ of the mode, recomputed only when ``mode`` or ``xi`` changed (it runs every cycle)."""
+        mode, xi, scale = self._scale_for
+        if mode is not self.mode or xi != self.xi:
+            scale = friction_scale(self.mode, self.xi)
+            self._scale_for = (self.mode, self.xi, scale)
+        return scale
 
     def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]:
-        if self.mode is Mode.OFF:
+        if self.mode is _OFF:
             return dict.fromkeys(self._nodes, 0.0)
         x = self._x
-        unseen = []
+        if self._gather(fb, x):  # every joint seen: the straight-line gather
+            cur = self._compiled.fn(x, self._friction_scale())
+            return dict(zip(self._nodes, cur, strict=True))
+        unseen = None
         k = 0
-        for node in self._nodes:
-            j = fb.get(node)
-            if j is None or not j.seen:
-                unseen.append(node)
+        get, isfinite, tanh = fb.get, math.isfinite, math.tanh
+        for node, shaper, width in self._plan:
+            j = get(node)
+            if j is None or j.encoder_cycle == NEVER or j.current_cycle == NEVER:  # not seen
+                unseen = [*(unseen or ()), node]
                 x[k], x[k + 1], x[k + 2], x[k + 3] = 0.0, 0.0, 25.0, 0.0
             else:
                 temp = j.temp
                 x[k] = j.q
-                x[k + 1], x[k + 3] = self._shapers[k >> 2].apply(j.qd)
-                x[k + 2] = temp if math.isfinite(temp) else 25.0
+                if width is not None:
+                    qd = x[k + 1] = j.qd
+                    x[k + 3] = tanh(abs(qd) / width)  # ShapingState.apply without filter
+                else:
+                    x[k + 1], x[k + 3] = shaper.apply(j.qd)
+                x[k + 2] = temp if isfinite(temp) else 25.0
             k += 4
-        cur = self._compiled.fn(x, friction_scale(self.mode, self.xi))
+        cur = self._compiled.fn(x, self._friction_scale())
         out = dict(zip(self._nodes, cur, strict=True))
-        for node in unseen:
-            out[node] = 0.0
+        if unseen:
+            for node in unseen:
+                out[node] = 0.0
         return out
 
     def finished(self, t: float) -> bool:
         return False
+
+
+def _compile_gather(
+    plan: list[tuple[int, ShapingState, float | None]],
+) -> Callable[[Mapping[int, JointFeedback], list[float]], bool]:
+    """The model's inputs (q, shaped q̇, T, friction weight per joint) as straight-line code;
+    False, with nothing written and no filter advanced, when a joint has not been seen (the
+    general loop then does it)."""
+    lines = ["def gather(fb, x):", "    get = fb.get"]
+    ns: dict[str, object] = {"NEVER": NEVER, "isfinite": math.isfinite, "tanh": math.tanh}
+    for k, (node, _, _) in enumerate(plan):
+        lines += [
+            f"    j{k} = get({node})",
+            f"    if j{k} is None or j{k}.encoder_cycle == NEVER or j{k}.current_cycle == NEVER:",
+            "        return False",
+        ]
+    for k, (_, shaper, width) in enumerate(plan):
+        b = 4 * k
+        lines.append(f"    x[{b}] = j{k}.q")
+        if width is not None:
+            ns[f"W{k}"] = width
+            lines += [
+                f"    qd = x[{b + 1}] = j{k}.qd",
+                f"    x[{b + 3}] = tanh(abs(qd) / W{k})",
+            ]
+        else:
+            ns[f"S{k}"] = shaper
+            lines.append(f"    x[{b + 1}], x[{b + 3}] = S{k}.apply(j{k}.qd)")
+        lines += [f"    t = j{k}.temp", f"    x[{b + 2}] = t if isfinite(t) else 25.0"]
+    lines.append("    return True")
+    exec("\n".join(lines), ns)  # noqa: S102 - source built above from the node list
+    return ns["gather"]  # type: ignore[return-value]

@@ -19,6 +19,7 @@ def _make_table() -> tuple[int, ...]:
 
 
 _TABLE = _make_table()
+CRC8_TABLE = _TABLE  # for code that unrolls the CRC (the compiled ingest)
 
 
 def crc8(data: bytes | bytearray, init: int = 0xFF) -> int:
@@ -35,6 +36,19 @@ def frame_crc(arbitration_id: int, body: bytes | bytearray) -> int:
     for b in (arbitration_id & 0xFF, (arbitration_id >> 8) & 0xFF, *body):
         crc = _TABLE[crc ^ b]
     return crc ^ 0xFF
+
+
+def id_crc_state(arbitration_id: int) -> int:
+    """The CRC register after a frame's two ID bytes: the same for every frame of an ID, so
+    hot paths compute it once and continue with ``crc_from``."""
+    return _TABLE[_TABLE[0xFF ^ (arbitration_id & 0xFF)] ^ ((arbitration_id >> 8) & 0xFF)]
+
+
+def crc_from(state: int, body: bytes | bytearray) -> int:
+    """``frame_crc`` continued from ``id_crc_state(arbitration_id)`` over the body."""
+    for b in body:
+        state = _TABLE[state ^ b]
+    return state ^ 0xFF
 
 
 setpoint_crc = frame_crc  # the setpoints' CRC is the frame CRC (the name older code uses)
