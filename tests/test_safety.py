@@ -34,6 +34,7 @@ from firmware_py.control import (
 )
 from firmware_py.control.ctlsock import ControlSocket
 from firmware_py.control.loop import Phase
+from firmware_py.control.safety import STUCK_S
 from firmware_py.control.validate import check_models
 from firmware_py.fileio import atomic_path, write_atomic
 from firmware_py.model import Mode, ModelFile, ModelFileError
@@ -49,6 +50,7 @@ from firmware_py.protocol.control_socket import SocketDirError, socket_path
 from firmware_py.sim import LockStep
 from firmware_py.sim.experiments import acceptance_setup
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
+from firmware_py.sim.safety_bench import stuck_run
 
 CODEC = default_codec()
 LIMITS = JointLimits(velocity=8.0, current=5.0)
@@ -127,6 +129,43 @@ def test_a_plausible_encoder_step_is_no_fault(setup: tuple) -> None:
         sim.loop.cycle(sim.t)
         sim.run(0.05)
         assert sim.loop.safety.latched is None
+
+
+# --- a stuck encoder while current flows -------------------------------------------------------
+@pytest.mark.parametrize("how", ["off", "ramp_down"])
+def test_a_stuck_encoder_while_the_current_would_move_the_joint_is_an_estop(
+    setup: tuple, how: str
+) -> None:
+    """The emulator's encoder sticks (its counter goes on) while the arm is held at 1 rad;
+    then the current leaves what holds the joint (the operator's ``mode off``, a SIGTERM's
+    ramp-down): the position stays frozen while a net torque beyond friction acts, so the
+    daemon trips ENCODER_STUCK after STUCK_S and the drive brakes. The control, the same run
+    with a healthy encoder, shows that the current really moves the joint and trips nothing."""
+    r = stuck_run(setup, 0, True, how)
+    assert r["trip"] == "ENCODER_STUCK", r
+    stuck_cycles = round(STUCK_S * 1000)
+    assert r["from_band"] == stuck_cycles - 1, r  # the 20th cycle outside the band
+    assert r["braked"], r
+    healthy = stuck_run(setup, 0, False, how)
+    assert healthy["trip"] == "none", healthy
+    assert healthy["moved_mrad"] > 5.0, healthy  # the same current moved a sound joint
+    assert r["moved_mrad"] < healthy["moved_mrad"], (r, healthy)
+
+
+def test_a_frozen_joint_held_at_rest_is_no_stuck_encoder(setup: tuple) -> None:
+    """A joint at rest sends the same position frame after frame: with the current at what
+    holds it (gravity mode, 2 s, stuck encoder or not) that is no fault, and the trip detail
+    of the faulty case names the joint, the frozen reading and the current."""
+    with _running(setup) as sim:
+        sim.emulator.stick_encoder(1)
+        sim.run(2.0)
+        assert sim.loop.table.joints[1].frozen > 2000
+        assert sim.loop.safety.latched is None
+        sim.loop.set_mode(Mode.OFF)
+        sim.run(0.1)
+        trip = sim.loop.safety.latched
+    assert trip is not None and trip.reason is EStopReason.ENCODER_STUCK
+    assert "joint 1: the encoder read q = 0.99" in trip.detail and "holds it at rest" in trip.detail
 
 
 # --- 1. model and config validation at load --------------------------------------------------
@@ -701,3 +740,17 @@ def test_a_garbage_dbc_is_one_line_and_a_nonzero_exit(tmp_path: Path, tool: str)
     )
     lines = (r.stdout + r.stderr).strip().splitlines()
     assert r.returncode != 0 and len(lines) == 1 and str(bad) in lines[0], (r.returncode, lines)
+
+
+def test_the_process_flood_refuses_bad_options_and_a_bus_outside_the_namespace(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``python -m firmware_py.sim.record_flood``: a bad option is one line and status 2, and it
+    never opens udp_multicast outside with-netns (one line, status 2)."""
+    from firmware_py.sim import record_flood
+
+    monkeypatch.delenv("WITH_NETNS", raising=False)
+    assert record_flood.main(["--fps", "-5"]) == 2
+    assert record_flood.main(["--seconds", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--fps" in err[0] and "with-netns" in err[1], err

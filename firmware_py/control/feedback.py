@@ -73,6 +73,9 @@ class JointFeedback:
     # since the safety checks last looked (Δt from the alive counter: the drive's clock)
     q_rate: float = 0.0
     qd_rate: float = 0.0
+    # consecutive encoder frames (counter steps) whose position was the very same as the one
+    # before: a joint at rest, or a stuck encoder (the safety checks tell them apart)
+    frozen: int = 0
 
     @property
     def seen(self) -> bool:
@@ -195,6 +198,7 @@ class FeedbackTable:
                 j.q_rate = r
             if (r := abs(qd - j.qd) / dt) > j.qd_rate:
                 j.qd_rate = r
+            j.frozen = j.frozen + step if q == j.q else 0
         j.q = q
         j.qd = qd
 

@@ -45,6 +45,11 @@ class FrameRecorder:
         msg.is_rx = rx
         self._q.put(msg)
 
+    @property
+    def backlog(self) -> int:
+        """Frames added and not yet written (the writer is behind by this many)."""
+        return self._q.qsize()
+
     def _drain(self) -> None:
         while True:
             msg = self._q.get()

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from firmware_py.control.config import JointLimits, RobotConfig
 from firmware_py.control.feedback import JointFeedback
+from firmware_py.control.source import AtRest
 from firmware_py.protocol import DriveState, EStopReason
 
 ACTIVE = (DriveState.DISABLED, DriveState.ENABLED)  # states a setpoint can drive
@@ -26,6 +27,15 @@ JUMP_MARGIN_RAD_S = 2.0
 # model or source: a fault (COMMAND_INVALID), as a non-finite command is; never a silent 0 A.
 COMMAND_FAULT_FACTOR = 2.0
 PASSIVE = (DriveState.TIMEOUT, DriveState.ESTOP, DriveState.FAULT)  # latched in the drive
+# A stuck encoder: the position stays bit for bit the same while the measured current differs
+# from what holds the joint at rest there (the model's gravity and static current) by more than
+# its static friction can hold (STUCK_FRICTION_FACTOR × the model's standstill friction, for a
+# breakaway above the fitted Coulomb level) plus STUCK_MARGIN × the current limit (the Hall
+# sensor's offset and gain error, the model's gravity error). Such a net torque accelerates
+# any free joint; held for STUCK_S it would have moved the joint by far more than one count.
+STUCK_FRICTION_FACTOR = 1.5
+STUCK_MARGIN = 0.05
+STUCK_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -47,6 +57,7 @@ class Safety:
     clamped: Counter[int] = field(default_factory=Counter)  # node -> cycles the limit capped
     slewed: Counter[int] = field(default_factory=Counter)
     nonfinite: Counter[int] = field(default_factory=Counter)
+    stuck: Counter[int] = field(default_factory=Counter)  # node -> cycles frozen, current off
 
     def __post_init__(self) -> None:
         self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
@@ -55,6 +66,7 @@ class Safety:
         self.prev: dict[int, float] = dict.fromkeys(self.limits, 0.0)
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
+        self.stuck_cycles = max(1, round(STUCK_S * self.config.rate_hz))
 
     # --- the latch ------------------------------------------------------------------------
     def trip(self, cycle: int, reason: EStopReason, detail: str, source: int = 0) -> bool:
@@ -73,6 +85,7 @@ class Safety:
         self.waiting_since = cycle
         for n in self.prev:
             self.prev[n] = 0.0
+        self.stuck.clear()
 
     @property
     def estopped(self) -> bool:
@@ -167,6 +180,40 @@ class Safety:
             and all(fb[n].drive_state in ACTIVE for n in self.limits)
         )
 
+    def stuck_band(self, node: int, rest: AtRest) -> float:
+        """The most the measured current may differ from ``rest.current`` at a standstill [A]."""
+        return STUCK_FRICTION_FACTOR * rest.friction + STUCK_MARGIN * self.limits[node].current
+
+    def check_stuck(
+        self, cycle: int, fb: Mapping[int, JointFeedback], rest: Mapping[int, AtRest]
+    ) -> Trip | None:
+        """Each cycle while running: ``rest`` has the joints whose encoder is frozen (and
+        drive enabled); a frozen joint whose measured current stays outside its band for
+        ``stuck_cycles`` cycles is an e-stop ENCODER_STUCK (or a blocked joint: as bad)."""
+        before = self.latched
+        for node in self.limits:
+            r = rest.get(node)
+            j = fb[node]
+            if r is None or j.frozen == 0:
+                self.stuck[node] = 0
+                continue
+            off = j.current - r.current
+            band = self.stuck_band(node, r)
+            if not abs(off) > band:  # (a NaN current counts as no evidence)
+                self.stuck[node] = 0
+                continue
+            self.stuck[node] += 1
+            if self.stuck[node] >= self.stuck_cycles:
+                self.trip(
+                    cycle,
+                    EStopReason.ENCODER_STUCK,
+                    f"joint {node}: the encoder read q = {j.q:.6f} rad for {j.frozen} frames "
+                    f"while {j.current:.3f} A flowed, {off:+.3f} A from the {r.current:.3f} A "
+                    f"that holds it at rest, more than friction holds ({band:.3f} A) for "
+                    f"{self.stuck[node]} cycles: the encoder is stuck or the joint blocked",
+                )
+        return self.latched if self.latched is not before else None
+
     # --- commands ---------------------------------------------------------------------------
     def check_commands(self, cycle: int, cmds: Mapping[int, float]) -> bool:
         """True when a command is non-finite or beyond COMMAND_FAULT_FACTOR × the current
@@ -218,3 +265,4 @@ class Safety:
     def zero(self, node: int) -> None:
         """The drive is disabled: the next enable starts slewing from 0 A."""
         self.prev[node] = 0.0
+        self.stuck[node] = 0

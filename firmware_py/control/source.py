@@ -5,7 +5,8 @@ experiments (PI loops, constant-torque steps) plug into the same daemon."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 from firmware_py.control.feedback import JointFeedback
@@ -23,6 +24,25 @@ class CommandSource(Protocol):
     def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]: ...
 
     def finished(self, t: float) -> bool: ...
+
+
+@dataclass(frozen=True, slots=True)
+class AtRest:
+    """What holds a joint at rest where its encoder says it is: the current [A] and the most
+    its static friction can hold against [A], both from the model."""
+
+    current: float
+    friction: float
+
+
+@runtime_checkable
+class HoldingSource(Protocol):
+    """A source whose model says what holds each joint at rest: the loop's stuck-encoder
+    check compares the measured current with it while a joint's position is frozen."""
+
+    def holding(
+        self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]
+    ) -> dict[int, AtRest]: ...
 
 
 class CompensationController:
@@ -44,6 +64,7 @@ class CompensationController:
         self.shaping.validate()
         self._shape = {n: ShapingState(self.shaping, rate_hz) for n in self.models}
         self.refresh()
+        self._rest_cache: dict[int, tuple[tuple[float, int], AtRest]] = {}
         self.mode = Mode.OFF
         self.xi = 1.0
         self.set_mode(mode, xi)
@@ -58,6 +79,7 @@ class CompensationController:
     def refresh(self) -> None:
         """Compile every joint's model into one function (issue 11); call it again after
         changing a model's terms or coefficients in place."""
+        self._rest_cache = {}
         self._compiled = compile_models(self.models)
         self._nodes = self._compiled.nodes
         self._shapers = [self._shape[n] for n in self._nodes]
@@ -84,6 +106,24 @@ class CompensationController:
         out = dict(zip(self._nodes, cur, strict=True))
         for node in unseen:
             out[node] = 0.0
+        return out
+
+    def holding(self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]) -> dict[int, AtRest]:
+        """``AtRest`` of each of ``nodes`` at its measured q and temperature (cached: a joint at
+        rest asks with the same q cycle after cycle)."""
+        out: dict[int, AtRest] = {}
+        cache = self._rest_cache
+        for node in nodes:
+            m = self.models.get(node)
+            j = fb.get(node)
+            if m is None or j is None:
+                continue
+            temp = j.temp if math.isfinite(j.temp) else 25.0
+            key = (j.q, round(temp))
+            hit = cache.get(node)
+            if hit is None or hit[0] != key:
+                hit = cache[node] = (key, AtRest(*m.at_rest(j.q, float(key[1]))))
+            out[node] = hit[1]
         return out
 
     def finished(self, t: float) -> bool:

@@ -68,6 +68,9 @@ class JointPhysics:
         self.acc_i_meas = 0.0
         self.acc_n = 0
         self.saturated_substeps = 0  # sub-steps with the bridge voltage at the bus limit
+        # a stuck encoder (a slipped coupling, a read-out that keeps its last value): the
+        # drive reads this position whatever the motor does; None while the encoder works
+        self.encoder_stuck_at: float | None = None
         self.set_effects(effects)
         self._resistance()
 
@@ -160,6 +163,12 @@ class JointPhysics:
         self.R = p.resistance_ohm * (1.0 + p.copper_alpha_per_K * (self.temperature - p.ambient_C))
         self.a_el = math.exp(-self.R * self.dt / p.inductance_H)
 
+    def stick_encoder(self, stuck: bool = True) -> None:
+        """Fault injection: the encoder keeps its present reading (or works again)."""
+        self.encoder_stuck_at = None
+        if stuck:
+            self.encoder_stuck_at = self.position_measured
+
     def set_hand(self, fn: HandFn | None, t0: float) -> None:
         self.hand = fn
         self.hand_t0 = t0
@@ -208,6 +217,7 @@ class JointPhysics:
         # sensors
         cnt_per_rad = p.encoder_cpr * p.gear_ratio / (2.0 * math.pi)
         rad_per_cnt = 1.0 / cnt_per_rad
+        stuck_at = self.encoder_stuck_at
         wb = p.velocity_bandwidth_rad_s
         pll_kp = 2.0 * wb * dt
         pll_ki = wb * wb * dt
@@ -428,7 +438,7 @@ class JointPhysics:
             v = v_new
             q += dt * v
             # --- encoder counts and the drive's velocity tracking loop
-            pm = floor(q * cnt_per_rad) * rad_per_cnt
+            pm = floor(q * cnt_per_rad) * rad_per_cnt if stuck_at is None else stuck_at
             pe += dt * ve
             d = pm - pe
             pe += pll_kp * d
@@ -468,6 +478,8 @@ class JointPhysics:
     def position_measured(self) -> float:
         """Encoder position [rad at the link], quantised to counts. The encoder sits on the
         motor, so a compliant gear's wind-up and backlash are invisible to it."""
+        if self.encoder_stuck_at is not None:
+            return self.encoder_stuck_at
         cnt = self.p.encoder_cpr * self.p.gear_ratio / (2.0 * math.pi)
         return math.floor(self.qm * cnt) / cnt
 

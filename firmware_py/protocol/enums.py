@@ -55,6 +55,7 @@ class EStopReason(IntEnum):
     BUS_FAULT = 10  # interface down, bus-off, error-passive, send buffer full
     STARTUP_TIMEOUT = 11  # a configured joint never answered
     FEEDBACK_IMPLAUSIBLE = 12  # a position or velocity jump no joint can make
+    ENCODER_STUCK = 13  # the position stays frozen while the current would move the joint
 
 
 class DriveCommand(IntEnum):

@@ -32,9 +32,10 @@ from firmware_py.control import CompensationController, FrameRecorder, JointLimi
 from firmware_py.control.feedback import JointFeedback
 from firmware_py.control.loop import ControlLoop
 from firmware_py.control.runner import Runner, RunOptions
+from firmware_py.emulator import HandScript, SpringDrag
 from firmware_py.model import Mode
 from firmware_py.protocol import DriveState, FrameKind, default_codec
-from firmware_py.sim.experiments import acceptance_setup
+from firmware_py.sim.experiments import DRAG_DAMPING, DRAG_STIFFNESS, acceptance_setup
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
 from firmware_py.sim.lockstep import LockStep, unique_channel
 
@@ -178,6 +179,85 @@ def reactions(runs: int) -> dict[str, Any]:
     return out
 
 
+def stuck_run(setup: tuple, lead: int, stuck: bool = True, how: str = "off") -> dict[str, Any]:
+    """One run: the arm held at 1 rad, the encoder sticks (``stuck``) ``lead`` cycles in, 50 ms
+    later the current leaves the holding current (``how``: the operator's ``mode off``, or
+    the ramp-down of a SIGTERM). Counts the cycles from that change, and from the first cycle
+    the measured current left the standstill band with the position frozen, to the trip."""
+    with _sim(setup) as sim:
+        sim.run(lead / 1000.0)
+        q0 = sim.emulator.joint(1).q
+        if stuck:
+            sim.emulator.stick_encoder(1)
+        sim.run(0.05)
+        change = sim.loop.cycle_index
+        if how == "off":
+            sim.loop.set_mode(Mode.OFF)
+        else:
+            sim.loop.ramp_down()
+        left: list[int] = []
+        src = sim.loop.source
+        safety = sim.loop.safety
+
+        def watch(k: int, t: float, loop: ControlLoop, emu: Any) -> bool:
+            j = loop.table.joints[1]
+            if not left and j.frozen:
+                r = src.holding(loop.table.joints, [1])[1]
+                if abs(j.current - r.current) > safety.stuck_band(1, r):
+                    left.append(loop.cycle_index)
+            return loop.safety.latched is not None
+
+        sim.run(1.0, on_cycle=watch)
+        trip = safety.latched
+        sim.run(0.005)  # the e-stop reaches the drive
+        return {
+            "trip": trip.reason.name if trip else "none",
+            "from_change": (trip.cycle - change) if trip else math.nan,
+            "from_band": (trip.cycle - left[0]) if trip and left else math.nan,
+            "moved_mrad": abs(sim.emulator.joint(1).q - q0) * 1000.0,
+            "braked": sim.emulator.joint(1).brake_engaged,
+        }
+
+
+def stuck_encoder(runs: int) -> dict[str, Any]:
+    """The stuck encoder: reactions over ``runs`` lock-step runs (the change moved by a cycle a
+    run), the same runs without the fault (the joint moves: no trip), and the case the check
+    cannot see (a hand moves the joint while the current stays at what holds the stuck q)."""
+    setup = acceptance_setup()
+    out: dict[str, Any] = {}
+    for how in ("off", "ramp_down"):
+        rs = [stuck_run(setup, r % 10, True, how) for r in range(runs)]
+        ok = [r for r in rs if r["trip"] == "ENCODER_STUCK"]
+        out[f"stuck_encoder_{how}"] = {
+            "runs": runs,
+            "outcomes": dict(Counter(r["trip"] for r in rs)),
+            "cycles_from_change": _stats([r["from_change"] for r in ok]) if ok else {},
+            "cycles_from_band": _stats([r["from_band"] for r in ok]) if ok else {},
+            "moved_mrad": _stats([r["moved_mrad"] for r in rs]),
+            "braked": sum(r["braked"] for r in rs),
+        }
+        ctl = [stuck_run(setup, r % 10, False, how) for r in range(max(10, runs // 5))]
+        out[f"healthy_encoder_{how}"] = {
+            "runs": len(ctl),
+            "outcomes": dict(Counter(r["trip"] for r in ctl)),
+            "moved_mrad": _stats([r["moved_mrad"] for r in ctl]),
+        }
+    # unseen: a hand drags the joint 0.3 rad with the encoder stuck and lets go
+    sc, model = setup
+    hand = HandScript([SpringDrag(0.25, 0.75, 1.0, 0.7, DRAG_STIFFNESS, DRAG_DAMPING, 1.0)])
+    with _sim(setup) as sim:
+        sim.emulator.stick_encoder(1)
+        sim.emulator.set_hand(1, hand)
+        sim.run(2.0)
+        trip = sim.loop.safety.latched
+        out["stuck_encoder_hand_moves_joint"] = {
+            "trip": trip.reason.name if trip else "none",
+            "true_q_end": sim.emulator.joint(1).q,
+            "encoder_q": sim.loop.table.joints[1].q,
+        }
+    return out
+
+
 def faults(runs: int, seconds: float = 2.0) -> dict[str, Any]:
     """Outcomes of degraded buses and bad frames: per fault, how many runs tripped (why) and
     how far the held arm moved."""
@@ -318,6 +398,46 @@ def record_flood(seconds: float, fps: float = 30_000.0) -> dict[str, Any]:
     }
 
 
+def recorder_rate(seconds: float, fps: float = 30_000.0, suffix: str = ".blf") -> dict[str, Any]:
+    """The recorder alone in real time: ``add`` called from one thread as the loop calls it,
+    ``fps`` numbered frames a second in 1 ms batches for ``seconds``; the file is read back and
+    every number checked. The writer's backlog (queue depth) and the time ``close`` needed to
+    empty it say whether the writer keeps up or only catches up at the end."""
+    with tempfile.TemporaryDirectory(prefix="fwpy-rec-") as tmp:
+        path = Path(tmp) / f"rate{suffix}"
+        rec = FrameRecorder(path, channel="vcan0")
+        total = round(fps * seconds)
+        added = 0
+        peak = 0
+        t0 = time.monotonic()
+        while added < total:
+            due = min(total, int((time.monotonic() - t0) * fps) + 1)
+            while added < due:
+                m = can.Message(
+                    arbitration_id=0x7F0, data=added.to_bytes(4, "little"), is_extended_id=False
+                )
+                rec.add(m, rx=True)
+                added += 1
+            peak = max(peak, rec.backlog)
+            rest = t0 + added / fps - time.monotonic()
+            if rest > 0:
+                time.sleep(min(rest, 0.001))
+        span = time.monotonic() - t0
+        tc = time.monotonic()
+        rec.close()
+        close_s = time.monotonic() - tc
+        numbers = {int.from_bytes(m.data, "little") for m in can.LogReader(str(path))}
+    held = len(numbers & set(range(added)))
+    return {
+        f"recorder_{suffix[1:]}_added": added,
+        f"recorder_{suffix[1:]}_fps": added / span,
+        f"recorder_{suffix[1:]}_held": held,
+        f"recorder_{suffix[1:]}_every_frame": held == added,
+        f"recorder_{suffix[1:]}_peak_backlog": peak,
+        f"recorder_{suffix[1:]}_close_s": close_s,
+    }
+
+
 def run(quick: bool) -> dict[str, Any]:
     n_frames, n_files, runs = (100_000, 1_000, 20) if quick else (1_000_000, 10_000, 100)
     figs: dict[str, Any] = {}
@@ -332,5 +452,6 @@ def run(quick: bool) -> dict[str, Any]:
     figs["reactions"] = reactions(runs)
     figs["faults"] = faults(max(10, runs // 5))
     figs.update(junk_flood(runs))
+    figs.update(stuck_encoder(runs))
     figs.update(record_flood(5.0 if quick else 60.0))
     return figs

@@ -60,6 +60,7 @@ ESTOP_REASONS = {
     10: "bus_fault",
     11: "startup_timeout",
     12: "feedback_implausible",
+    13: "encoder_stuck",
 }
 DRIVE_COMMANDS = {
     1: "clear_fault",
