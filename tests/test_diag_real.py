@@ -1,11 +1,17 @@
 """The diagnosis on real measured data (``tests/data``, provenance and licence in its README).
 
-What is asserted is what the tool achieves today on the Stäubli TX40 (axis 1): the first verdict
-is inertia, following the verdicts reaches the held-out RMS of the per-joint structure its
-authors published (offset, Coulomb, viscous, inertia) and then stops, saying that structure is
-left which no effect of the vocabulary expresses (the coupling of the other five axes).
-Issue 8 asks for an end *below* the authors' structure; that is not reached (see
-docs/diagnose.md and the issue note), and this test does not pretend it is.
+Stäubli TX40, axis 1 (vertical: no gravity), from FIGAROH PLUS. Its authors published the
+rigid-body dynamics of the whole arm plus, per axis, an offset, Coulomb and viscous friction
+and the rotor inertia.
+
+- With every axis and the arm's URDF (``tx40_arm.csv``, ``tx40.urdf``) that structure is
+  expressible: ``inertia`` is the axis' row of the arm's rigid-body regressor. Issue 8's
+  acceptance: following the verdicts from offset, Coulomb, viscous must end *below* the
+  held-out RMS of the authors' structure; here inertia comes first, and pre-sliding friction
+  (friction with memory at the reversals, which the authors' model lacks) takes it below.
+- With axis 1 alone (``tx40_axis1.csv``) the other axes' coupling is not expressible: the
+  verdicts reach the single-joint projection of the authors' structure and stop there, saying
+  that structure is left.
 """
 
 from __future__ import annotations
@@ -19,19 +25,51 @@ from firmware_py.diagnosis.diagnose import diagnose
 from firmware_py.model.model import JointModel
 
 pytestmark = pytest.mark.slow
-TX40 = Path(__file__).parent / "data" / "staubli_tx40" / "tx40_axis1.csv"
+DATA = Path(__file__).parent / "data" / "staubli_tx40"
+TX40 = DATA / "tx40_axis1.csv"
+TX40_ARM = DATA / "tx40_arm.csv"
+TX40_URDF = DATA / "tx40.urdf"
 AUTHORS = ["offset", "coulomb", "viscous", "inertia"]
+START = ["offset", "coulomb", "viscous"]
 
 
-def test_tx40_verdicts_reach_the_authors_structure_and_say_what_is_left() -> None:
+def follow(samples, start, **kw):  # type: ignore[no-untyped-def]
+    """Add each verdict until ``none``: the diagnoses, first to last."""
+    steps = [diagnose(samples, start, **kw)]
+    while steps[-1].verdict != "none" and len(steps) < 8:
+        d = steps[-1]
+        verdict = next(c for c in d.candidates if c.effect == d.verdict)
+        model = JointModel([*d.fitted_base.terms, verdict.term.copy()])
+        steps.append(diagnose(samples, model, **kw))
+    return steps
+
+
+def test_tx40_arm_verdicts_end_below_the_authors_structure() -> None:
+    s = read_csv(TX40_ARM)
+    kw = {"joint": 1, "urdf": TX40_URDF}
+    authors = diagnose(s, AUTHORS, candidates=(), **kw).base.heldout_rms
+    steps = follow(s, START, **kw)
+    verdicts = [d.verdict for d in steps]
+    assert verdicts[0] == "inertia", steps[0].summary()
+    assert verdicts[-1] == "none", steps[-1].summary()
+    end = steps[-1].base.heldout_rms
+    assert end < authors, f"{verdicts}: ends at {end:.4g}, authors' structure {authors:.4g}"
+    assert "presliding" in verdicts, verdicts  # what the authors' model lacks
+
+
+def test_tx40_axis1_alone_reaches_the_authors_projection_and_says_what_is_left() -> None:
     s = read_csv(TX40)
     authors = diagnose(s, AUTHORS, candidates=()).base.heldout_rms
-    d = diagnose(s, ["offset", "coulomb", "viscous"])
-    assert d.verdict == "inertia", d.summary()
-    verdict = next(c for c in d.candidates if c.effect == d.verdict)
-    model = JointModel([*d.fitted_base.terms, verdict.term.copy()])
-    end = diagnose(s, model)
-    assert end.verdict == "none", end.summary()
+    steps = follow(s, START)
+    assert [d.verdict for d in steps] == ["inertia", "none"], steps[-1].summary()
+    end = steps[-1]
     assert end.base.heldout_rms == pytest.approx(authors, rel=0.01)
-    assert end.base.heldout_rms < 0.35 * d.base.heldout_rms
+    assert end.base.heldout_rms < 0.35 * steps[0].base.heldout_rms
     assert "structure is left" in end.summary()
+
+
+def test_arm_data_must_hold_every_joint_of_the_urdf() -> None:
+    from firmware_py.data.samples import DataError
+
+    with pytest.raises(DataError, match="needs joints"):
+        diagnose(read_csv(TX40), START, joint=1, urdf=TX40_URDF)

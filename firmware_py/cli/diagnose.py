@@ -14,6 +14,9 @@ examples:
   firmware-py diagnose capture.blf --joint 2 --terms offset,gravity,coulomb,viscous
   firmware-py diagnose sweep.csv --terms offset,gravity,coulomb,viscous --phase '*-ccw' \\
       --phase '*-cw'        # friction on the cruises alone: no inertia term needed
+  firmware-py diagnose tests/data/staubli_tx40/tx40_arm.csv --joint 1 \\
+      --urdf tests/data/staubli_tx40/tx40.urdf --terms offset,coulomb,viscous
+                            # every axis of an arm: inertia is the arm's rigid-body row
 
 With i_cmd in the data the drive's shortfall (i_cmd − i against a voltage limit: Kb·N/R and
 V/R) is reported too; back-EMF shows there, never in the measured current itself.
@@ -73,6 +76,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"leave out samples with |qd| below this [rad/s] (default {REST_SPEED}; 0 keeps all)",
     )
 
+    p.add_argument(
+        "--urdf",
+        metavar="URDF",
+        help="the arm's description, for data holding every joint at the same instants (joint "
+        "k = the URDF's k-th moving joint): inertia becomes the joint's row of the arm's "
+        "rigid-body dynamics (every link's inertia, Coriolis, centrifugal), so the other "
+        "joints' coupling is expressed; needs Pinocchio (the arm extra)",
+    )
+
 
 def run(args: argparse.Namespace) -> int:
     try:
@@ -92,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
                 rest_speed=args.rest_speed,
                 velocity_source=args.velocity,
                 phases=args.phase,
+                urdf=args.urdf,
             )
         else:
             terms = [t.strip() for t in args.terms.split(",") if t.strip()]
@@ -111,8 +124,9 @@ def run(args: argparse.Namespace) -> int:
                 rest_speed=args.rest_speed,
                 velocity_source=args.velocity,
                 phases=args.phase,
+                urdf=args.urdf,
             )
-    except (DataError, ModelFileError, ValueError) as e:
+    except (DataError, ModelFileError, ValueError, OSError, RuntimeError) as e:
         print(f"firmware-py diagnose: {naming(e, args.data)}", file=sys.stderr)
         return 1
     for note in samples.notes:

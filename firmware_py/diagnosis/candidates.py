@@ -18,6 +18,7 @@ import numpy as np
 from firmware_py.diagnosis.shortfall import Shortfall
 from firmware_py.diagnosis.spectrum import PEAK_RATIO, SpatialSpectrum
 from firmware_py.estimation.search import Searcher
+from firmware_py.model.arm_regressor import base_columns
 from firmware_py.model.terms import TERM_TYPES, Term, make_term
 
 VOCABULARY = (
@@ -205,6 +206,14 @@ def _presliding(searcher: Searcher) -> Prepared:
     return Prepared(t, 1, f"pre-sliding distance {x:.3g} rad ({math.degrees(x):.3g}°)")
 
 
+def arm_inertia(state: Mapping[str, np.ndarray], rows: np.ndarray) -> Prepared:
+    """``inertia`` on multi-joint data with the arm's URDF: the joint's row of the rigid-body
+    regressor (the columns identifiable on these rows) beside the rotor's J·q̈."""
+    cols = base_columns(np.asarray(state["arm_inertia"])[rows], first=state["qdd"][rows])
+    note = f"the arm's rigid-body row: {len(cols)} identifiable link parameters and the rotor"
+    return Prepared(make_term("inertia", arm_columns=cols), 0, note)
+
+
 def prepare(
     effect: str,
     searcher: Searcher,
@@ -221,6 +230,8 @@ def prepare(
         searcher.search(t, "link_inertia_A_s2_per_rad", 0.0, inertia_A, 9, log=False)
         j = t.hyper["link_inertia_A_s2_per_rad"]
         return Prepared(t, 1, f"transmitted load = gravity + {j:.3g} A·s²/rad × q̈")
+    if effect == "inertia" and "arm_inertia" in state:
+        return arm_inertia(state, searcher.rows)
     if effect == "stribeck":
         return _stribeck(searcher)
     if effect == "cogging":

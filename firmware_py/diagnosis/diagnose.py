@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from firmware_py.diagnosis.candidates import (
     CONFUSABLE,
     VOCABULARY,
     Prepared,
+    arm_inertia,
     physical,
     prepare,
     separating_experiment,
@@ -48,8 +50,9 @@ from firmware_py.estimation.selection import (
     select,
 )
 from firmware_py.estimation.solver import BlockGram, fit_structure, heldout_predictions
+from firmware_py.model.arm_regressor import ArmRegressor
 from firmware_py.model.model import JointModel
-from firmware_py.model.terms import BackEMF, Term
+from firmware_py.model.terms import BackEMF, Inertia, Term
 
 CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's...
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
@@ -98,13 +101,14 @@ def _selections(
     rest_speed: float,
     source: str,
     phases: Sequence[str] | None,
+    arm: ArmRegressor | None = None,
 ) -> list[Selection]:
     """One selection per velocity source to try; with two, on the same rows."""
     if source not in VELOCITY_SOURCES:
         raise ValueError(f"velocity source {source!r}: choose from {', '.join(VELOCITY_SOURCES)}")
     options = ("measured", "from_q") if source == "auto" else (source,)
     sels = [
-        select(samples, joint, rest_speed=rest_speed, phases=phases, velocity_source=o)
+        select(samples, joint, rest_speed=rest_speed, phases=phases, velocity_source=o, arm=arm)
         for o in options
     ]
     if len(sels) == 2:
@@ -120,8 +124,13 @@ def _selections(
 
 # --- stage 2 ---------------------------------------------------------------------------------
 def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[slice]) -> None:
-    """Shape parameters of base terms that have not been fitted yet (zero coefficients)."""
+    """Shape parameters of base terms that have not been fitted yet (zero coefficients); on
+    arm data a fresh ``inertia`` becomes the arm's rigid-body row."""
     for k, t in enumerate(model.terms):
+        fresh = not np.any(t.coefs)
+        if isinstance(t, Inertia) and fresh and not t.arm_columns and "arm_inertia" in sel.state:
+            model.terms[k] = arm_inertia(sel.state, sel.rows).term
+            continue
         if t.effect not in SHAPED_IN_BASE or np.any(t.coefs):
             continue
         others = JointModel([u for j, u in enumerate(model.terms) if j != k])
@@ -262,6 +271,7 @@ def _analyse(
         sig = passes(gain, dbic, better, len(ho))
         prep.term.coefs = theta[p0:].copy()
         why_not = physical(prep.term.effect, prep.term.coefs)
+        unphysical = why_not if (why_not and sig) else ""
         if why_not:
             sig = False
             prep.note += f"; {why_not}"
@@ -284,6 +294,7 @@ def _analyse(
                 err,
                 better,
                 prep.term,
+                unphysical,
             )
         )
     wanted = "backemf" in candidates and "backemf" not in skipped
@@ -423,10 +434,14 @@ def diagnose(
     rest_speed: float = REST_SPEED,
     velocity_source: str = "auto",
     phases: Sequence[str] | None = None,
+    urdf: str | Path | None = None,
 ) -> Diagnosis:
-    """Diagnose one joint's data against the base model (a fitted model, or effect names)."""
+    """Diagnose one joint's data against the base model (a fitted model, or effect names).
+    With ``urdf`` (the arm's description; the data holding every joint), ``inertia`` is the
+    joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``)."""
     given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
-    sels = _selections(samples, joint, rest_speed, velocity_source, phases)
+    arm = ArmRegressor(urdf) if urdf is not None else None
+    sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)
     runs = _choose(given, sels, n_blocks, candidates)
     a = runs[0]
     sel = a.sel

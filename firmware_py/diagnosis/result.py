@@ -38,9 +38,11 @@ class Candidate:
     err: float  # share of the base residual variance this term explains (in-sample)
     blocks_better: int
     term: Term
+    unphysical: str = ""  # passed the gate, but its fitted sign is not the effect's (why)
 
     def as_json(self) -> dict[str, Any]:
         return {
+            "unphysical": self.unphysical,
             "effect": self.effect,
             "heldout_rms": self.heldout_rms,
             "heldout_gain": self.heldout_gain,
@@ -128,6 +130,15 @@ class Diagnosis:
         if not (self.noise_floor > 0 and math.isfinite(self.noise_floor)):
             return ""
         ratio = self.base.heldout_rms / self.noise_floor
+        refused = [c for c in self.candidates if c.unphysical]
+        if refused:
+            best = refused[0]
+            return (
+                f"; but {best.effect}'s columns would take the held-out RMS down "
+                f"{100 * best.heldout_gain:.0f}% with the wrong sign for it ({best.unphysical}): "
+                f"structure is left that no effect of the vocabulary expresses ({ratio:.2g}× the "
+                "noise floor; see the where-report)"
+            )
         if ratio <= 1.5:
             return f", and the model is at the noise ({ratio:.2g}× the floor)"
         return (
@@ -169,7 +180,7 @@ class Diagnosis:
                 f"{self._left_over()}"
             )
         else:
-            top = self.candidates[0]
+            top = next(c for c in self.candidates if c.effect == self.verdict)
             lines.append(
                 f"verdict: {self.verdict} — add it: held-out RMS {b.heldout_rms:.4g} → "
                 f"{top.heldout_rms:.4g} A ({100 * top.heldout_gain:.0f}% lower)"

@@ -16,6 +16,11 @@ is fitted, scored and compared on the same footing.
 
 The state keeps *every* row of the joint, in time order, with a ``rows`` index of the selected
 ones: friction with memory (pre-sliding) is integrated along the whole path of q, then sampled.
+
+- **Arm.** Given the arm's regressor (``firmware_py.model.arm_regressor``) and data holding
+  every joint of the arm at the same instants (joint numbers 1…n in the URDF's chain order),
+  the state also carries the joint's row of the arm's rigid-body regressor, ``arm_inertia``
+  and ``arm_gravity``, from every joint's q and the same velocity source.
 """
 
 from __future__ import annotations
@@ -23,11 +28,15 @@ from __future__ import annotations
 import fnmatch
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_py.data.derivative import acceleration, velocity
 from firmware_py.data.samples import DataError, Samples
+
+if TYPE_CHECKING:
+    from firmware_py.model.arm_regressor import ArmRegressor
 
 REST_SPEED = 0.005  # rad/s: below ~0.3 °/s stick, breakaway and stick-slip, not sliding
 PHASE_TRIM_S = 0.1  # s cut from both ends of each selected phase run
@@ -82,9 +91,11 @@ def select(
     phases: Sequence[str] | None = None,
     velocity_source: str = "measured",
     phase_trim_s: float = PHASE_TRIM_S,
+    arm: ArmRegressor | None = None,
 ) -> Selection:
     """The rows of ``joint`` in use, with q̇ from ``velocity_source`` ("measured" or
-    "from_q") and q̈ estimated on the continuous record when the data has none."""
+    "from_q") and q̈ estimated on the continuous record when the data has none; with ``arm``,
+    the joint's row of the arm's regressor too."""
     if velocity_source not in ("measured", "from_q"):
         raise ValueError(f"velocity source {velocity_source!r}: choose measured or from_q")
     node = pick_joint(samples, joint)
@@ -95,6 +106,8 @@ def select(
     if not s.has("qdd"):  # a measured qdd is kept; otherwise from the velocity in use
         state["qdd"] = acceleration(s["t"], state["qd"])
     state["t"] = np.asarray(s["t"], float)
+    if arm is not None:
+        state["arm_inertia"], state["arm_gravity"] = arm_rows(samples, node, arm, velocity_source)
     y = np.asarray(s["i"], float)
     in_phase = np.ones(len(y), bool)
     if phases:
@@ -115,6 +128,33 @@ def select(
             "friction there is indeterminate"
         )
     return sel
+
+
+def arm_rows(
+    samples: Samples, node: int, arm: ArmRegressor, velocity_source: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joint ``node``'s row of the arm's regressor at its samples: (inertia part, gravity part).
+    Every joint 1…n of the arm must be in the data, sampled at the same instants."""
+    nodes = [int(j) for j in np.unique(samples["joint"])]
+    want = list(range(1, arm.n + 1))
+    if nodes != want:
+        raise DataError(
+            f"{samples.source}: {arm.path.name} has {arm.n} joints, so the data needs joints "
+            f"{want} (joint k is the URDF's k-th moving joint); it has {nodes}"
+        )
+    t = samples.joint(node)["t"]
+    q, qd, qdd = (np.empty((len(t), arm.n)) for _ in range(3))
+    for j in want:
+        s = samples.joint(j)
+        if len(s) != len(t) or not np.allclose(s["t"], t, rtol=0.0, atol=1e-6):
+            raise DataError(
+                f"{samples.source}: joint {j} is not sampled at the instants of joint {node}: "
+                "the arm's regressor needs every joint at the same times"
+            )
+        q[:, j - 1] = s["q"]
+        qd[:, j - 1] = velocity(s["t"], s["q"]) if velocity_source == "from_q" else s["qd"]
+        qdd[:, j - 1] = s["qdd"] if s.has("qdd") else acceleration(s["t"], qd[:, j - 1])
+    return arm.rows(node - 1, q, qd, qdd)
 
 
 def phase_mask(phase: np.ndarray, phases: Sequence[str]) -> np.ndarray:

@@ -504,19 +504,41 @@ class Temperature(Term):
 
 @dataclass
 class Inertia(Term):
-    """J·qdd in current units. It explains measurements; the controller never commands it."""
+    """J·qdd in current units. It explains measurements; the controller never commands it.
 
+    On multi-joint data with the arm's URDF (``arm_columns`` set), the term is the joint's row
+    of the arm's rigid-body regressor without gravity (inertia of every link at the current
+    pose, Coriolis, centrifugal: ``firmware_py.model.arm_regressor``), read from the state's
+    ``arm_inertia`` array, plus J·qdd for the rotor; the columns kept are the identifiable ones
+    on the data it was fitted on."""
+
+    arm_columns: tuple[int, ...] = ()
     effect: ClassVar[str] = "inertia"
     group: ClassVar[Group] = Group.INERTIA
     signature: ClassVar[Signature] = Signature("qdd", "none", "none", 0.1)
     needs: ClassVar[tuple[str, ...]] = ("qdd",)
 
+    def __post_init__(self) -> None:
+        self.arm_columns = tuple(int(c) for c in self.arm_columns)
+        super().__post_init__()
+
     @property
     def coef_names(self) -> tuple[str, ...]:
-        return ("inertia_A_s2_per_rad",)
+        return ("inertia_A_s2_per_rad", *(f"arm_{c}" for c in self.arm_columns))
+
+    def options(self) -> dict[str, Any]:
+        return {"arm_columns": list(self.arm_columns)} if self.arm_columns else {}
 
     def regressors(self, s: State) -> np.ndarray:
-        return np.asarray(s["qdd"], float)[:, None]
+        qdd = np.asarray(s["qdd"], float)[:, None]
+        if not self.arm_columns:
+            return qdd
+        if "arm_inertia" not in s:
+            raise ValueError(
+                "this inertia term is the arm's (arm_columns): the data needs every joint and "
+                "the arm's URDF (diagnose --urdf)"
+            )
+        return np.column_stack([qdd, np.asarray(s["arm_inertia"])[:, list(self.arm_columns)]])
 
     def value(self, q: float, qd: float, temp: float, ig: float) -> float:
         return 0.0
