@@ -110,6 +110,7 @@ def compile_ingest(
             "        r = abs(s_velocity - j.qd) / dt",
             "        if r > j.qd_rate:",
             "            j.qd_rate = r",
+            "        j.frozen = j.frozen + step if s_position == j.q else 0",
             "    j.q = s_position",
             "    j.qd = s_velocity",
         ]
