@@ -51,6 +51,7 @@ class EmulatedJoint:
         self.physics = physics or JointPhysics(scenario.joint, scenario.effects, f, seed=seed)
         self.events: list[tuple[int, float, str]] = []
         self._now = 0
+        self.at = 0  # the sub-step this joint's physics has reached (the node advances it)
         self.drive = DriveFirmware(
             scenario.drive,
             scenario.joint.current_limit_A,

@@ -154,14 +154,16 @@ class EmulatorNode:
         self.arm.set_payload(mass_kg, com_m)
 
     # --- frames in ---------------------------------------------------------------------
-    def handle(self, msg: can.Message) -> None:
-        """Apply one received frame at the present sub-step; never raises on bad payloads."""
+    def handle(self, msg: can.Message, now: int | None = None) -> None:
+        """Apply one received frame at sub-step ``now`` (the present one unless given: the
+        frame's joints must have reached it); never raises on bad payloads."""
         self.counters["received"] += 1
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counters["ignored"] += 1
             return
         aid = msg.arbitration_id
-        now = self.substeps
+        if now is None:
+            now = self.substeps
         group = self._group_ids.get(aid)
         if group is not None:
             self._group_setpoint(aid, msg, group, now)
@@ -253,15 +255,54 @@ class EmulatorNode:
 
     # --- physics and frames out ----------------------------------------------------------
     def advance_to_substep(self, end: int) -> None:
+        """Every joint's physics up to sub-step ``end`` (single joints from wherever each one
+        is: in real time a frame advances only the joints it concerns, see ``joints_of``)."""
+        if self.arm is None:
+            for j in self.joints:
+                if j.at < end:
+                    j.advance_to(j.at, end)
+                    j.at = end
+            if end > self.substeps:
+                self.substeps = end
+            return
         now = self.substeps
         if end <= now:
             return
-        if self.arm is None:
-            for j in self.joints:
-                j.advance_to(now, end)
-        else:
-            self._advance_arm(now, end)
+        self._advance_arm(now, end)
         self.substeps = end
+
+    def joints_of(self, msg: can.Message) -> list[EmulatedJoint]:
+        """The joints a received frame acts on: none for frames this node ignores (its own
+        feedback heard back on a multicast bus, other nodes' frames), so no physics is run
+        for them; all for e-stop and Sync."""
+        aid = msg.arbitration_id
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return []
+        j = self._setpoint_ids.get(aid) or self._command_ids.get(aid)
+        if j is not None:
+            return [j]
+        group = self._group_ids.get(aid)
+        if group is not None:
+            return [j for j, _ in group]
+        if aid == self._estop_id or aid == self._sync_id:
+            return self.joints
+        return []
+
+    def _advance_for(self, msg: can.Message, end: int) -> int:
+        """Real time: bring the frame's joints (all of an arm's) to sub-step ``end`` before the
+        frame applies; returns the sub-step it applies at."""
+        end = max(end, self.substeps)
+        js = self.joints_of(msg)
+        if not js:
+            return end
+        if self.arm is not None or js is self.joints:
+            self.advance_to_substep(end)
+            return end
+        for j in js:
+            if j.at < end:
+                j.advance_to(j.at, end)
+                j.at = end
+        return end
 
     def _advance_arm(self, now: int, end: int) -> None:
         """The arm's joints advance together, from one joint's event to the next."""
@@ -355,8 +396,7 @@ class EmulatorNode:
             msg = self._recv(min(max(wait, 0.0), 0.02))
             while msg is not None:
                 elapsed = time.perf_counter() - wall0
-                self.advance_to_substep(int((sim0 + elapsed - skipped) * f))
-                self.handle(msg)
+                self.handle(msg, self._advance_for(msg, int((sim0 + elapsed - skipped) * f)))
                 msg = self._recv(0.0)
             self.flush(late, wall0 - sim0 + skipped)
         self._target = self.time

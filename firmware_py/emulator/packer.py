@@ -8,7 +8,8 @@ DBC ranges instead of raising, and a test checks the bytes equal the codec's.
 
 from __future__ import annotations
 
-from firmware_py.protocol import Codec, FrameKind, setpoint_crc
+from firmware_py.protocol import Codec, FrameKind
+from firmware_py.protocol.crc import crc_from, id_crc_state
 
 
 class FramePacker:
@@ -21,6 +22,7 @@ class FramePacker:
         self.dlc = lay.dlc
         self.is_fd = lay.is_fd
         self.crc_byte = lay.crc_byte
+        self._crc0 = id_crc_state(lay.frame_id)  # the CRC register after the ID bytes
         sigs = [s for s in lay.signals if not (s.name == "crc" and lay.crc_byte is not None)]
         self.names = tuple(s.name for s in sigs)
         self._fields = tuple(
@@ -43,4 +45,4 @@ class FramePacker:
             return raw.to_bytes(self.dlc, "little")
         body = (raw & ((1 << (8 * b)) - 1)).to_bytes(b, "little")
         tail = (raw >> (8 * (b + 1))).to_bytes(self.dlc - b - 1, "little")
-        return body + bytes((setpoint_crc(self.frame_id, body),)) + tail
+        return body + bytes((crc_from(self._crc0, body),)) + tail

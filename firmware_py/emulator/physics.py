@@ -28,6 +28,7 @@ BRIDGE_CURRENT = 1  # PI current loop on the measured current
 BRIDGE_SHORT = 2  # low-side switches closed: windings shorted, back-EMF brakes (damp)
 
 HandFn = Callable[[float, float, float], float]
+NORMAL_BLOCK = 4096  # Hall noise samples drawn at a time
 
 
 class JointPhysics:
@@ -43,6 +44,10 @@ class JointPhysics:
         self.p = p
         self.dt = 1.0 / substep_hz
         self.rng = np.random.default_rng(seed)
+        self._normal_buf: list[float] = []  # drawn ahead in blocks (see _normals)
+        self._normal_pos = 0
+        self._consts_for: JointParams | None = None
+        self._consts: tuple[float, ...] = ()
         # state
         self.q = p.zero_angle_rad if p.q_init_rad is None else p.q_init_rad
         self.qd = 0.0
@@ -183,6 +188,48 @@ class JointPhysics:
         dT = self.temperature - self.t_ref
         return max(0.1, 1.0 - self.k_coulomb * dT), max(0.1, 1.0 - self.k_viscous * dT)
 
+    def _derive(self, p: JointParams) -> tuple[float, ...]:
+        """The constants ``advance`` reads from the parameters (properties and products that
+        cost more than the short chunks of real time between frames, when done per call)."""
+        dt = self.dt
+        wc = 2.0 * math.pi * p.current_loop_hz
+        cnt_per_rad = p.encoder_cpr * p.gear_ratio / (2.0 * math.pi)
+        wb = p.velocity_bandwidth_rad_s
+        return (
+            p.kt_link,
+            p.kb_Vs_rad * p.gear_ratio,
+            p.link_inertia,
+            p.gear_ratio**2 * p.rotor_inertia_kgm2,
+            p.inertia,
+            p.bus_voltage_V,
+            p.inductance_H * wc,
+            p.resistance_ohm * wc * dt,
+            1.0 + p.hall_gain_error,
+            p.hall_offset_A,
+            p.hall_lsb_A,
+            1.0 / p.hall_lsb_A,
+            cnt_per_rad,
+            1.0 / cnt_per_rad,
+            2.0 * wb * dt,
+            wb * wb * dt,
+            p.mgl,
+            p.zero_angle_rad,
+            p.gear_ratio,
+            p.brake_torque_Nm,
+            p.hall_noise_A,
+        )
+
+    def _normals(self, n: int) -> list[float]:
+        """The next n standard normals of the joint's generator, drawn in blocks: the same
+        sequence as one ``standard_normal(n)`` per call, without numpy's cost per call."""
+        buf, pos = self._normal_buf, self._normal_pos
+        if pos + n > len(buf):
+            buf = buf[pos:] + self.rng.standard_normal(max(NORMAL_BLOCK, n)).tolist()
+            pos = 0
+            self._normal_buf = buf
+        self._normal_pos = pos + n
+        return buf[pos : pos + n]
+
     # --- the sub-step loop -----------------------------------------------------------------
     def advance(self, n: int, bridge: int, i_cmd: float, brake: bool, t_start: float) -> None:
         """Run n sub-steps with the bridge in mode ``bridge`` (``i_cmd`` for the current loop)
@@ -191,40 +238,48 @@ class JointPhysics:
             return
         p = self.p
         dt = self.dt
-        ktn = p.kt_link
-        kbn = p.kb_Vs_rad * p.gear_ratio
         comp_on = self.compliance_on
-        j_link = p.link_inertia
+        if self._consts_for is not p:  # the parameters' derived constants, once per JointParams
+            self._consts = self._derive(p)
+            self._consts_for = p
+        (
+            ktn,
+            kbn,
+            j_link,
+            j_motor,
+            j_total,
+            vbus,
+            kp,
+            ki_dt,
+            gain,
+            off,
+            lsb,
+            inv_lsb,
+            cnt_per_rad,
+            rad_per_cnt,
+            pll_kp,
+            pll_ki,
+            mgl,
+            zero,
+            ratio,
+            brake_t,
+            sigma,
+        ) = self._consts
         # the body friction acts on: the whole joint, or the motor side of a compliant gear
-        J = p.gear_ratio**2 * p.rotor_inertia_kgm2 if comp_on else p.inertia
+        J = j_motor if comp_on else j_total
         k_gear = self.k_gear
         c_gear = self.c_gear
         half_b = self.half_backlash
         inv_jl = 1.0 / j_link if comp_on else 0.0
-        vbus = p.bus_voltage_V
-        wc = 2.0 * math.pi * p.current_loop_hz
-        kp = p.inductance_H * wc
-        ki_dt = p.resistance_ohm * wc * dt
         inv_r = 1.0 / self.R
         a_el = self.a_el
-        gain = 1.0 + p.hall_gain_error
-        off = p.hall_offset_A
-        lsb = p.hall_lsb_A
-        inv_lsb = 1.0 / lsb
         floor = math.floor
         sin = math.sin
         exp = math.exp
         # sensors
-        cnt_per_rad = p.encoder_cpr * p.gear_ratio / (2.0 * math.pi)
-        rad_per_cnt = 1.0 / cnt_per_rad
         stuck_at = self.encoder_stuck_at
-        wb = p.velocity_bandwidth_rad_s
-        pll_kp = 2.0 * wb * dt
-        pll_ki = wb * wb * dt
         # effects
         gravity_on = self.gravity_on
-        mgl = p.mgl
-        zero = p.zero_angle_rad
         kc, kv = self.friction_factors()
         fc_pos = self.fc_pos * kc
         fc_neg = self.fc_neg * kc
@@ -241,7 +296,7 @@ class JointPhysics:
         ripple_on = self.ripple_on
         r_cos = self.ripple_cos
         r_sin = self.ripple_sin
-        r_order = self.ripple_order * p.gear_ratio  # per link radian
+        r_order = self.ripple_order * ratio  # per link radian
         cos = math.cos
         need_trans = load_on or ripple_on
         lift_on = self.lift_on
@@ -250,7 +305,6 @@ class JointPhysics:
         mu = self.mu
         cogging_on = self.cogging_on
         cogging = self.cogging
-        ratio = p.gear_ratio
         hs_on = self.hs_on
         hs_knee = self.hs_knee
         hs_gain = self.hs_gain
@@ -264,7 +318,6 @@ class JointPhysics:
         cx = self.curve_x_per_rad_s
         csp = self.curve_scale_pos * ktn * kc
         csn = self.curve_scale_neg * ktn * kc
-        brake_t = p.brake_torque_Nm
         hand = self.hand
         t_hand = t_start - self.hand_t0
         hand_peak = self.hand_peak
@@ -287,8 +340,7 @@ class JointPhysics:
         n_sat = 0
         F = 0.0
         tau_t = 0.0
-        sigma = p.hall_noise_A
-        noise = (self.rng.standard_normal(n) * sigma).tolist() if sigma > 0 else [0.0] * n
+        noise = [w * sigma for w in self._normals(n)] if sigma > 0 else [0.0] * n
 
         for w in noise:
             # --- Hall sensor: offset, gain error, noise, quantisation
