@@ -15,8 +15,10 @@ Sections (run in this order; --only picks some):
             collision monitor next to 6 single links, emulator CPU s per simulated s
   diagnose  diagnosis timing, when firmware_py.diagnosis provides bench_section(quick)
   safety    SAFETY.md's figures: fuzz counts (10^6 frames, 10^4 files), reactions per hazard
-            (100 lock-step runs), degraded-bus outcomes, --record under a 30,000 frames/s
-            flood for 60 s (quick: 10^5, 10^3, 20 runs, 5 s)
+            (100 lock-step runs), the stuck encoder, degraded-bus outcomes, --record under
+            a flood for 60 s: in process, the recorder alone at 30,000 frames/s, and the
+            daemon with three udp_multicast sender processes in with-netns at 30,000 frames/s
+            (quick: 10^5, 10^3, 20 runs, 5 s)
 
 Timing on a shared machine is noisy: these are figures to record with the hardware, not tests.
 

@@ -14,9 +14,13 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import random
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -438,6 +442,27 @@ def recorder_rate(seconds: float, fps: float = 30_000.0, suffix: str = ".blf") -
     }
 
 
+NETNS = Path(__file__).resolve().parents[3] / "shared" / "tools" / "with-netns"
+
+
+def process_flood(seconds: float, fps: float = 30_000.0, senders: int = 3) -> dict[str, Any]:
+    """``firmware_py.sim.record_flood`` inside with-netns: the daemon as its own process with
+    ``--record``, ``senders`` sender processes on udp_multicast (skipped, with the reason,
+    where with-netns cannot run)."""
+    if os.getuid() != 0 or not NETNS.exists():
+        return {"record_flood_skipped": f"needs root and {NETNS}"}
+    r = subprocess.run(
+        ["bash", str(NETNS), sys.executable, "-m", "firmware_py.sim.record_flood"]
+        + ["--fps", repr(fps), "--seconds", repr(seconds), "--senders", str(senders)],
+        capture_output=True,
+        text=True,
+        timeout=seconds + 300,
+    )
+    if r.returncode not in (0, 1):
+        return {"record_flood_skipped": (r.stderr.strip().splitlines() or ["failed"])[-1]}
+    return dict(json.loads(r.stdout))
+
+
 def run(quick: bool) -> dict[str, Any]:
     n_frames, n_files, runs = (100_000, 1_000, 20) if quick else (1_000_000, 10_000, 100)
     figs: dict[str, Any] = {}
@@ -454,4 +479,6 @@ def run(quick: bool) -> dict[str, Any]:
     figs.update(junk_flood(runs))
     figs.update(stuck_encoder(runs))
     figs.update(record_flood(5.0 if quick else 60.0))
+    figs.update(recorder_rate(5.0 if quick else 60.0))
+    figs.update(process_flood(5.0 if quick else 60.0))
     return figs
