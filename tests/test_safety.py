@@ -180,6 +180,17 @@ def _model_with(tmp_path: Path, old: str, new: str) -> Path:
     return p
 
 
+@pytest.mark.parametrize("line", ["version = inf", "joint = -inf"])
+def test_an_infinite_version_or_joint_in_the_history_is_one_line(tmp_path: Path, line: str) -> None:
+    """The fuzz found it: ``joint = -inf`` in a history entry was an OverflowError traceback."""
+    old = "[[history]]\nversion = 1\njoint = 1"
+    key = line.split(" ")[0]
+    p = _model_with(tmp_path, old, old.replace(f"{key} = 1", line))
+    with pytest.raises(ModelFileError) as e:
+        ModelFile.load(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 def test_a_non_finite_coefficient_is_refused_at_load_naming_file_and_term(
     tmp_path: Path, value: str, capsys: pytest.CaptureFixture[str]

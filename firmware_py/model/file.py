@@ -145,7 +145,8 @@ class ModelFile:
         try:
             joints = {int(n): JointModel.from_dict(m) for n, m in d.get("joints", {}).items()}
             history = [Version.from_dict(v) for v in d.get("history", [])]
-        except (KeyError, TypeError, ValueError, AttributeError) as e:
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as e:
+            # (OverflowError: an inf where an integer belongs, e.g. a version)
             raise ModelFileError(f"{p}: {e}") from None
         for n, m in sorted(joints.items()):
             _check_finite(p, f"joint {n}", m)
