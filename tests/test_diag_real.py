@@ -73,3 +73,47 @@ def test_arm_data_must_hold_every_joint_of_the_urdf() -> None:
 
     with pytest.raises(DataError, match="needs joints"):
         diagnose(read_csv(TX40), START, joint=1, urdf=TX40_URDF)
+
+
+def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
+    """The user's loop through the commands: fit with the URDF, add the verdict shaped from
+    the data, refit (the model file names its URDF, so no --urdf again), compare."""
+    import json
+
+    from firmware_py.cli.main import main
+    from firmware_py.model.file import ModelFile
+
+    model = tmp_path / "tx40.toml"
+    data, urdf = str(TX40_ARM), str(TX40_URDF)
+    terms = ",".join(AUTHORS)
+    assert (
+        main(["fit", data, "--joint", "1", "--terms", terms, "--urdf", urdf, "--out", str(model)])
+        == 0
+    )
+    assert ModelFile.load(model).joint(1).urdf == urdf
+    assert (
+        main(["model", "add", "presliding", "--model", str(model), "--joint", "1", "--data", data])
+        == 0
+    )
+    assert main(["fit", data, "--joint", "1", "--model", str(model), "--out", str(model)]) == 0
+    out = tmp_path / "ladder.json"
+    plot = tmp_path / "ladder.png"
+    rc = main(
+        [
+            "compare",
+            data,
+            "--model",
+            str(model),
+            "--joint",
+            "1",
+            "--json",
+            str(out),
+            "--plot",
+            str(plot),
+        ]
+    )
+    assert rc == 0
+    rungs = json.loads(out.read_text())["versions"]
+    assert [r["change"] for r in rungs] == ["first", "+presliding", "refit"]
+    assert rungs[-1]["heldout_rms"] < 0.97 * rungs[0]["heldout_rms"]
+    assert plot.stat().st_size > 0

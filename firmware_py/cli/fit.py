@@ -19,6 +19,8 @@ Examples:
   firmware-py fit runs/excite.csv runs/excite2.log --terms offset,gravity,coulomb,viscous \\
       --joint 1 --out model.toml --json fit.json
   firmware-py fit runs/excite.csv --model model.toml --out model.toml   # refit the same terms
+  firmware-py fit tests/data/staubli_tx40/tx40_arm.csv --joint 1 --terms offset,coulomb,viscous,\\
+      inertia --urdf tests/data/staubli_tx40/tx40.urdf --out tx40.toml   # an arm's joint
 """
 
 from __future__ import annotations
@@ -51,6 +53,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_json_argument(p, "the fit report")
     p.add_argument("--note", default="", help="a note for the version history")
     p.add_argument(
+        "--urdf",
+        help="the arm's description, for one data file holding every joint (as diagnose "
+        "--urdf): inertia is fitted as the joint's row of the arm's rigid-body dynamics; the "
+        "model file records the URDF",
+    )
+    p.add_argument(
         "--force",
         action="store_true",
         help="write even if --out's joint has terms this fit would drop (they stay in history)",
@@ -75,10 +83,22 @@ def parse_terms(text: str) -> list[Term]:
     return out
 
 
-def load_data(paths: list[Path], joint: int | None) -> tuple[Samples, int]:
+def load_data(
+    paths: list[Path], joint: int | None, every_joint: bool = False
+) -> tuple[Samples, int]:
+    """The samples of ``joint`` from every file; with ``every_joint`` (an arm fit), one file
+    with all its joints kept."""
     from firmware_py.data.capture import read_samples
 
     parts = [read_samples(p) for p in paths]
+    if every_joint:
+        if len(parts) != 1:
+            raise DataError("an arm fit (--urdf) takes one data file holding every joint")
+        if joint is None:
+            raise DataError("an arm fit (--urdf) needs --joint: the data holds every joint")
+        if joint not in parts[0].joints:
+            raise DataError(f"no samples of joint {joint} in {paths[0]}")
+        return parts[0], joint
     joints = sorted({j for s in parts for j in s.joints})
     if joint is None:
         if len(joints) != 1:
@@ -108,20 +128,28 @@ def state_for(model: JointModel, s: Samples) -> dict[str, np.ndarray]:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        samples, joint = load_data(args.data, args.joint)
         if args.terms:
             model = JointModel(parse_terms(args.terms))
         else:
             model = ModelFile.load(args.model).joint(args.joint).copy()
+        urdf = args.urdf or model.urdf or None
+        samples, joint = load_data(args.data, args.joint, every_joint=urdf is not None)
         state_for(model, samples)  # checks the columns the terms need
         # diagnose's footing: rows at rest / in stick-slip out, lag-free qd when it fits better
-        from firmware_py.diagnosis.diagnose import analysis_selection, heldout_score
+        from firmware_py.diagnosis.diagnose import (
+            analysis_selection,
+            heldout_score,
+            use_arm_rows,
+        )
 
-        sel = analysis_selection(samples, model, joint)
+        sel = analysis_selection(samples, model, joint, urdf=urdf)
+        use_arm_rows(model, sel)
         y = sel.y[sel.rows]
         result = fit(model, sel.state, y, rows=sel.rows)
-        heldout = heldout_score(samples, model, joint, velocity_source=sel.velocity).heldout_rms
-    except (DataError, ModelFileError, ValueError) as e:
+        heldout = heldout_score(
+            samples, model, joint, velocity_source=sel.velocity, urdf=urdf
+        ).heldout_rms
+    except (DataError, ModelFileError, ValueError, OSError, RuntimeError) as e:
         print(f"firmware-py fit: {naming(e, *args.data)}", file=sys.stderr)
         return 1
     print(f"joint {joint}: {len(y)} samples from {samples.source}")

@@ -33,6 +33,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint", type=int, help="joint (node); needed if the file has several")
     p.add_argument("--data", help="add: find the new term's shape from this data first")
     p.add_argument(
+        "--urdf",
+        help="add --data: the arm's description when the data holds every joint (as "
+        "diagnose --urdf); a model fitted for an arm already names it",
+    )
+    p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE", help="add: a shape parameter"
     )
 
@@ -95,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         for e in effects:
             term = make_term(e)
             if args.data:
-                term = _shape_from_data(args.data, model, e, node)
+                term = _shape_from_data(args.data, model, e, node, args.urdf)
             unknown_h = [k for k in hyper if k not in term.hyper]
             if unknown_h:
                 return _fail(f"{e} has no parameter {unknown_h}; it has {sorted(term.hyper)}")
@@ -109,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _shape_from_data(data: str, model: JointModel, effect: str, node: int) -> Term:
+def _shape_from_data(
+    data: str, model: JointModel, effect: str, node: int, urdf: str | None = None
+) -> Term:
     """The candidate term as diagnose shapes it on ``data`` (shape parameters, first coefs)."""
     from firmware_py.data.capture import read_samples
     from firmware_py.diagnosis.diagnose import diagnose
@@ -117,7 +124,10 @@ def _shape_from_data(data: str, model: JointModel, effect: str, node: int) -> Te
     samples = read_samples(data)
     joint = node if node in samples.joints else None
     base = model if model.terms else JointModel()
-    result = diagnose(samples, base, joint, candidates=(effect,))
+    try:
+        result = diagnose(samples, base, joint, candidates=(effect,), urdf=urdf)
+    except (ValueError, OSError, RuntimeError) as e:  # DataError is a ValueError
+        raise SystemExit(f"firmware-py model: cannot shape {effect} from {data}: {e}") from e
     found = [c for c in result.candidates if c.effect == effect]
     if not found:
         why = result.skipped.get(effect, "not applicable")

@@ -206,12 +206,12 @@ def _presliding(searcher: Searcher) -> Prepared:
     return Prepared(t, 1, f"pre-sliding distance {x:.3g} rad ({math.degrees(x):.3g}°)")
 
 
-def arm_inertia(state: Mapping[str, np.ndarray], rows: np.ndarray) -> Prepared:
+def arm_inertia(state: Mapping[str, np.ndarray], rows: np.ndarray, urdf: str) -> Prepared:
     """``inertia`` on multi-joint data with the arm's URDF: the joint's row of the rigid-body
     regressor (the columns identifiable on these rows) beside the rotor's J·q̈."""
     cols = base_columns(np.asarray(state["arm_inertia"])[rows], first=state["qdd"][rows])
     note = f"the arm's rigid-body row: {len(cols)} identifiable link parameters and the rotor"
-    return Prepared(make_term("inertia", arm_columns=cols), 0, note)
+    return Prepared(make_term("inertia", arm_columns=cols, urdf=urdf), 0, note)
 
 
 def prepare(
@@ -221,6 +221,7 @@ def prepare(
     spectrum: Callable[[], SpatialSpectrum],
     shortfall: Shortfall | None = None,
     inertia_A: float = 0.0,
+    urdf: str = "",
 ) -> Prepared:
     """The candidate term for ``effect`` with its shape parameters chosen from the data.
     ``inertia_A``: the base's fitted inertia [A·s²/rad], the bound of the link's share of it
@@ -231,7 +232,7 @@ def prepare(
         j = t.hyper["link_inertia_A_s2_per_rad"]
         return Prepared(t, 1, f"transmitted load = gravity + {j:.3g} A·s²/rad × q̈")
     if effect == "inertia" and "arm_inertia" in state:
-        return arm_inertia(state, searcher.rows)
+        return arm_inertia(state, searcher.rows, urdf)
     if effect == "stribeck":
         return _stribeck(searcher)
     if effect == "cogging":

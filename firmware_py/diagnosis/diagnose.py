@@ -126,11 +126,8 @@ def _selections(
 def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[slice]) -> None:
     """Shape parameters of base terms that have not been fitted yet (zero coefficients); on
     arm data a fresh ``inertia`` becomes the arm's rigid-body row."""
+    use_arm_rows(model, sel)
     for k, t in enumerate(model.terms):
-        fresh = not np.any(t.coefs)
-        if isinstance(t, Inertia) and fresh and not t.arm_columns and "arm_inertia" in sel.state:
-            model.terms[k] = arm_inertia(sel.state, sel.rows).term
-            continue
         if t.effect not in SHAPED_IN_BASE or np.any(t.coefs):
             continue
         others = JointModel([u for j, u in enumerate(model.terms) if j != k])
@@ -141,6 +138,16 @@ def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[sl
             t.effect, Searcher(x, y, s, sel.rows), s, lambda r=resid, q=q: spatial_spectrum(q, r)
         )
         model.terms[k] = prep.term
+
+
+def use_arm_rows(model: JointModel, sel: Selection) -> None:
+    """On arm data (the selection has the arm's regressor), a fresh single-joint ``inertia``
+    of ``model`` becomes the joint's row of the arm's rigid-body dynamics, in place."""
+    if "arm_inertia" not in sel.state:
+        return
+    for k, t in enumerate(model.terms):
+        if isinstance(t, Inertia) and not t.arm_columns and not np.any(t.coefs):
+            model.terms[k] = arm_inertia(sel.state, sel.rows, sel.urdf).term
 
 
 def _fit_percent(y: np.ndarray, pred: np.ndarray) -> float:
@@ -237,7 +244,7 @@ def _analyse(
         else:
             inertia = model.term("inertia")
             j = float(abs(inertia.coefs[0])) if inertia is not None else 0.0
-            prepared.append(prepare(effect, searcher, s, spectrum, shortfall, j))
+            prepared.append(prepare(effect, searcher, s, spectrum, shortfall, j, sel.urdf))
     extras = [
         (p.term.regressors(s)[sel.rows] if p.term.path_dependent else p.term.regressors(kept))
         for p in prepared
@@ -438,8 +445,10 @@ def diagnose(
 ) -> Diagnosis:
     """Diagnose one joint's data against the base model (a fitted model, or effect names).
     With ``urdf`` (the arm's description; the data holding every joint), ``inertia`` is the
-    joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``)."""
+    joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``); a
+    model fitted that way names its URDF, which is then used without being given."""
     given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
+    urdf = urdf or given.urdf or None
     arm = ArmRegressor(urdf) if urdf is not None else None
     sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)
     runs = _choose(given, sels, n_blocks, candidates)
@@ -511,6 +520,7 @@ def heldout_score(
     joint: int | None = None,
     rest_speed: float = REST_SPEED,
     velocity_source: str = "auto",
+    urdf: str | Path | None = None,
 ) -> BaseScore:
     """Held-out RMS and fit % of ``model``'s structure on ``samples`` (its shape parameters
     kept, its linear coefficients refitted per held-out block): what ``fit`` records in each
@@ -522,6 +532,7 @@ def heldout_score(
         candidates=(),
         rest_speed=rest_speed,
         velocity_source=velocity_source,
+        urdf=urdf,
     ).base
 
 
@@ -532,11 +543,14 @@ def analysis_selection(
     rest_speed: float = REST_SPEED,
     velocity_source: str = "auto",
     phases: Sequence[str] | None = None,
+    urdf: str | Path | None = None,
 ) -> Selection:
     """The rows and velocity exactly as ``diagnose`` chooses them (the richest model: the base
     and every candidate), so a model is refitted on the same footing."""
     m = model if isinstance(model, JointModel) else JointModel.from_effects(model)
-    sels = _selections(samples, joint, rest_speed, velocity_source, phases)
+    urdf = urdf or m.urdf or None
+    arm = ArmRegressor(urdf) if urdf is not None else None
+    sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)
     if len(sels) == 1:
         return sels[0]
     return _choose(m, sels, DEFAULT_BLOCKS, VOCABULARY)[0].sel

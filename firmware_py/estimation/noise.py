@@ -48,8 +48,10 @@ def noise_floor(
 ) -> float:
     """RMS [A] of the residual's noise: an AR(1) spectrum fitted above ``BAND_START`` of
     Nyquist on the slowest stretches (``speed`` = |q̇| per row; all rows when None), lines
-    removed, integrated over the whole band."""
+    removed, integrated over the whole band. Never above the residual's own RMS: noise is a
+    part of the residual (the spectrum of the slow stretches, extrapolated, can say more)."""
     r = np.asarray(residual, float)
+    rms = float(np.sqrt(np.mean((r - r.mean()) ** 2))) if len(r) else 0.0
     t = np.asarray(t, float)
     parts = []
     for b in bounds or [slice(0, len(r))]:
@@ -59,8 +61,8 @@ def noise_floor(
         parts = _slow_stretches(parts, np.abs(np.asarray(speed, float)))
     psd, fs = _mean_psd(r, t, parts)
     if psd is None:
-        return difference_sigma(r)
-    return _ar1_rms(psd, fs)
+        return min(difference_sigma(r), rms)
+    return min(_ar1_rms(psd, fs), rms)
 
 
 def _slow_stretches(parts: list[slice], speed: np.ndarray) -> list[slice]:

@@ -60,6 +60,7 @@ class Selection:
     n_phase: int  # rows in the selected phases (all rows without phases)
     rest_speed: float
     notes: list[str] = field(default_factory=list)
+    urdf: str = ""  # the arm description behind state["arm_inertia"], if any
 
     @property
     def n(self) -> int:
@@ -122,6 +123,7 @@ def select(
     keep = in_phase & (np.abs(state["qd"]) >= rest_speed)
     rows = np.flatnonzero(keep)
     sel = Selection(node, state, y, rows, velocity_source, int(in_phase.sum()), rest_speed)
+    sel.urdf = str(arm.source) if arm is not None else ""
     if sel.n_rest:
         sel.notes.append(
             f"{sel.n_rest} samples at rest (|qd| < {rest_speed:g} rad/s) left out: static "

@@ -39,6 +39,7 @@ class ArmRegressor:
 
         self._pin = pin
         self._config = pin_configuration
+        self.source = str(urdf)  # as given: what a model file records
         self.path = _urdf_path(urdf)
         if not self.path.is_file():
             raise FileNotFoundError(f"{urdf}: no such URDF")

@@ -52,6 +52,11 @@ class JointModel:
     def term(self, effect: str) -> Term | None:
         return next((t for t in self.terms if t.effect == effect), None)
 
+    @property
+    def urdf(self) -> str:
+        """The arm description the model's rigid-body terms were fitted for ("" if none)."""
+        return next((str(getattr(t, "urdf", "")) for t in self.terms if getattr(t, "urdf", "")), "")
+
     def copy(self) -> JointModel:
         return JointModel([t.copy() for t in self.terms])
 

@@ -510,9 +510,11 @@ class Inertia(Term):
     of the arm's rigid-body regressor without gravity (inertia of every link at the current
     pose, Coriolis, centrifugal: ``firmware_py.model.arm_regressor``), read from the state's
     ``arm_inertia`` array, plus J·qdd for the rotor; the columns kept are the identifiable ones
-    on the data it was fitted on."""
+    on the data it was fitted on, and ``urdf`` names the description they index, so a model
+    file says which arm it was fitted for."""
 
     arm_columns: tuple[int, ...] = ()
+    urdf: str = ""
     effect: ClassVar[str] = "inertia"
     group: ClassVar[Group] = Group.INERTIA
     signature: ClassVar[Signature] = Signature("qdd", "none", "none", 0.1)
@@ -527,7 +529,9 @@ class Inertia(Term):
         return ("inertia_A_s2_per_rad", *(f"arm_{c}" for c in self.arm_columns))
 
     def options(self) -> dict[str, Any]:
-        return {"arm_columns": list(self.arm_columns)} if self.arm_columns else {}
+        if not self.arm_columns:
+            return {}
+        return {"arm_columns": list(self.arm_columns), "urdf": self.urdf}
 
     def regressors(self, s: State) -> np.ndarray:
         qdd = np.asarray(s["qdd"], float)[:, None]
