@@ -45,12 +45,10 @@ class Group(StrEnum):
 
 @dataclass(frozen=True)
 class Signature:
-    """Where an effect lives, for the diagnosis: its axis, parity and plausible size."""
+    """Where an effect lives, for the diagnosis: the axis its experiment varies (a candidate's
+    "tell X and Y apart" names the experiments of both axes)."""
 
     axis: str  # "qd", "q", "temp", "qdd", "i_cmd", "none"
-    parity_qd: str  # "odd", "even", "none"
-    parity_g: str  # "odd", "even", "none"
-    magnitude_A: float  # a plausible magnitude at the link, in motor current
 
 
 def friction_sign(v: np.ndarray) -> np.ndarray:
@@ -73,7 +71,7 @@ class Term:
 
     effect: ClassVar[str] = ""
     group: ClassVar[Group] = Group.FRICTION
-    signature: ClassVar[Signature] = Signature("none", "none", "none", 0.0)
+    signature: ClassVar[Signature] = Signature("none")
     needs: ClassVar[tuple[str, ...]] = ("qd",)
     uses_ig: ClassVar[bool] = False  # sees the model's own gravity current (refit in passes)
     path_dependent: ClassVar[bool] = False  # has memory along q: regressors need every row
@@ -131,7 +129,7 @@ class Offset(Term):
 
     effect: ClassVar[str] = "offset"
     group: ClassVar[Group] = Group.STATIC
-    signature: ClassVar[Signature] = Signature("none", "even", "even", 0.05)
+    signature: ClassVar[Signature] = Signature("none")
     needs: ClassVar[tuple[str, ...]] = ()
 
     @property
@@ -152,7 +150,7 @@ class Gravity(Term):
 
     effect: ClassVar[str] = "gravity"
     group: ClassVar[Group] = Group.GRAVITY
-    signature: ClassVar[Signature] = Signature("q", "even", "odd", 1.0)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q",)
 
     @property
@@ -190,7 +188,7 @@ class Coulomb(Term):
 
     directional: bool = False
     effect: ClassVar[str] = "coulomb"
-    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.3)
+    signature: ClassVar[Signature] = Signature("qd")
 
     @property
     def coef_names(self) -> tuple[str, ...]:
@@ -222,7 +220,7 @@ class SpeedPolynomial(Term):
     powers: tuple[int, ...] = (1,)
     v_scale: float = 1.0
     effect: ClassVar[str] = "speed_poly"
-    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    signature: ClassVar[Signature] = Signature("qd")
 
     def __post_init__(self) -> None:
         self.powers = tuple(int(p) for p in self.powers)
@@ -265,7 +263,7 @@ class ViscousNonlinear(SpeedPolynomial):
 
     powers: tuple[int, ...] = (2, 3)
     effect: ClassVar[str] = "viscous_nonlinear"
-    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    signature: ClassVar[Signature] = Signature("qd")
     default_hyper: ClassVar[dict[str, float]] = {
         "knee_rad_s": 0.0,
     }
@@ -286,7 +284,7 @@ class Stribeck(Term):
     """Extra friction near zero speed: ΔF·exp(−|qd/vs|^α)·sign(qd); vs is searched."""
 
     effect: ClassVar[str] = "stribeck"
-    signature: ClassVar[Signature] = Signature("qd", "odd", "even", 0.2)
+    signature: ClassVar[Signature] = Signature("qd")
     default_hyper: ClassVar[dict[str, float]] = {
         "vs_rad_s": 0.05,
         "alpha": 1.0,
@@ -315,7 +313,7 @@ class LoadFriction(Term):
     0 = gravity alone). The loop commands it on gravity alone (it has no q̈)."""
 
     effect: ClassVar[str] = "load_friction"
-    signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.1)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     uses_ig: ClassVar[bool] = True
     default_hyper: ClassVar[dict[str, float]] = {"link_inertia_A_s2_per_rad": 0.0}
@@ -341,7 +339,7 @@ class CoulombGravityPoly(Term):
     current. Half of it opposes motion: value = ½·(a·Ig² + b·|Ig| + c)·sign(qd)."""
 
     effect: ClassVar[str] = "coulomb_gravity_poly"
-    signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.3)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     uses_ig: ClassVar[bool] = True
 
@@ -366,7 +364,7 @@ class AgainstGravity(Term):
     the gravity current share a sign): w·(c_v·qd + c_q·q + c_0·sign(qd))."""
 
     effect: ClassVar[str] = "against_gravity"
-    signature: ClassVar[Signature] = Signature("qd", "odd", "odd", 0.2)
+    signature: ClassVar[Signature] = Signature("qd")
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     uses_ig: ClassVar[bool] = True
 
@@ -447,7 +445,7 @@ class Cogging(Term):
     harmonics: int = 1
     effect: ClassVar[str] = "cogging"
     group: ClassVar[Group] = Group.STATIC
-    signature: ClassVar[Signature] = Signature("q", "none", "none", 0.05)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q",)
     default_hyper: ClassVar[dict[str, float]] = {"cycles_per_rev": 160.0}
     hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"cycles_per_rev": (1.0, 10000.0)}
@@ -482,7 +480,7 @@ class Temperature(Term):
     """Friction that changes as the joint warms: (T − T0)·qd and (T − T0)·sign(qd)."""
 
     effect: ClassVar[str] = "temperature"
-    signature: ClassVar[Signature] = Signature("temp", "odd", "even", 0.05)
+    signature: ClassVar[Signature] = Signature("temp")
     needs: ClassVar[tuple[str, ...]] = ("qd", "temp")
     default_hyper: ClassVar[dict[str, float]] = {
         "t0_C": 25.0,
@@ -508,7 +506,7 @@ class Inertia(Term):
 
     effect: ClassVar[str] = "inertia"
     group: ClassVar[Group] = Group.INERTIA
-    signature: ClassVar[Signature] = Signature("qdd", "none", "none", 0.1)
+    signature: ClassVar[Signature] = Signature("qdd")
     needs: ClassVar[tuple[str, ...]] = ("qdd",)
 
     @property
@@ -531,7 +529,7 @@ class BackEMF(Term):
 
     effect: ClassVar[str] = "backemf"
     group: ClassVar[Group] = Group.ELECTRICAL
-    signature: ClassVar[Signature] = Signature("i_cmd", "odd", "even", 0.2)
+    signature: ClassVar[Signature] = Signature("i_cmd")
 
     @property
     def coef_names(self) -> tuple[str, ...]:
@@ -585,7 +583,7 @@ class Presliding(Term):
     Coulomb c_C·sign(qd), c = c_C turns the step into Dahl's curve. x_p is searched."""
 
     effect: ClassVar[str] = "presliding"
-    signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.1)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     path_dependent: ClassVar[bool] = True
     default_hyper: ClassVar[dict[str, float]] = {"distance_rad": 0.005}
