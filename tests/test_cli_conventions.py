@@ -4,6 +4,7 @@ identify using them (no --joint with --sim, files under runs/, JSON alone on std
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import math
@@ -237,4 +238,82 @@ def test_diagnose_takes_out_dir_as_the_other_commands() -> None:
     p = CommandParser()
     diagnose.add_arguments(p)
     for flag in ("--out", "--report"):
-        assert p.parse_args(["d.csv", "--terms", "offset", flag, "rep"]).report == "rep"
+        assert p.parse_args(["d.csv", "--terms", "offset", flag, "rep"]).out == Path("rep")
+
+
+def test_every_interface_help_says_its_default_and_the_other_one(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """firmware-py defaults to virtual (one process, no hardware), the fw-* tools to socketcan
+    (they watch other processes): both defaults stay, and every -i help says which and why."""
+    import importlib
+
+    from firmware_py.cli.conventions import CommandParser
+    from firmware_py.cli.main import SUBCOMMANDS
+    from firmware_py.tools import fw_busload, fw_dump, fw_monitor
+
+    def interface_help(p: argparse.ArgumentParser) -> str | None:
+        actions = [a for a in p._actions if "--interface" in a.option_strings]
+        return " ".join((actions[0].help or "").split()) if actions else None
+
+    seen = []
+    for name, (module_name, _) in SUBCOMMANDS.items():
+        p = CommandParser()
+        importlib.import_module(module_name).add_arguments(p)
+        text = interface_help(p)
+        if text is None or name in ("identify", "init"):  # no default / a robot's file
+            continue
+        seen.append(name)
+        assert "virtual" in text and "fw-* tools default to socketcan" in text, (name, text)
+    assert {"run", "demo", "emulate", "estop", "mode", "payload"} <= set(seen)
+    for tool, argv in ((fw_dump, []), (fw_monitor, []), (fw_busload, ["measure"])):
+        with pytest.raises(SystemExit):
+            tool.main([*argv, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "(default socketcan:" in text, (tool.__name__, text)
+        assert "firmware-py's own commands default to virtual" in text, tool.__name__
+
+
+def test_plot_is_a_switch_and_out_says_dir_or_file_on_every_command() -> None:
+    """One convention: --plot never takes a path (the PNGs go into --out DIR, and --no-plot
+    exists wherever --plot does); --out is DIR where a command writes several files or plots,
+    FILE (or PNG) where it names the one file written."""
+    import importlib
+
+    from firmware_py.cli.conventions import CommandParser
+    from firmware_py.cli.main import SUBCOMMANDS
+
+    plots, outs = [], {}
+    for name, (module_name, _) in SUBCOMMANDS.items():
+        p = CommandParser()
+        importlib.import_module(module_name).add_arguments(p)
+        opts = {s: a for a in p._actions for s in a.option_strings}
+        if "--out" in opts:
+            outs[name] = opts["--out"].metavar
+        if "--plot" in opts:
+            plots.append(name)
+            assert opts["--plot"].nargs == 0 and "--no-plot" in opts, name
+            assert outs.get(name) == "DIR", (name, outs.get(name))
+    assert {"identify", "demo", "compare", "diagnose"} <= set(plots)
+    assert all(m in ("DIR", "FILE") for m in outs.values()), outs
+    assert outs["fit"] == "FILE" and outs["identify"] == "DIR"
+
+
+def test_compare_writes_its_plot_into_runs_unless_told(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """compare writes ladder.png into runs/compare-<time>/ unless --out says; --no-plot writes
+    nothing (no runs/ directory at all)."""
+    data = str(Path(__file__).parent / "data" / "staubli_tx40" / "tx40_axis1.csv")
+    monkeypatch.chdir(tmp_path)
+    model = tmp_path / "m.toml"
+    assert main(["fit", data, "--terms", "offset,coulomb,viscous", "--out", str(model)]) == 0
+    assert main(["compare", data, "--model", str(model), "--no-plot"]) == 0
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "ladder.png").exists()
+    assert main(["compare", data, "--model", str(model)]) == 0
+    (png,) = (tmp_path / "runs").glob("compare-*/ladder.png")
+    assert png.read_bytes()[:4] == b"\x89PNG" and f"plot: {png.relative_to(tmp_path)}" in (
+        capsys.readouterr().out
+    )
+    assert main(["compare", data, "--model", str(model), "--out", "here"]) == 0
+    assert (tmp_path / "here" / "ladder.png").stat().st_size > 1000

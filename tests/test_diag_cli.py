@@ -97,7 +97,7 @@ def test_model_add_then_fit_then_diagnose_and_compare(
     assert after["verdict"] == "none"
     assert after["base"]["heldout_rms"] <= 1.5 * after["noise_floor"]
     assert "as it stands" in capsys.readouterr().out
-    plot = tmp_path / "ladder.png"
+    plot = tmp_path / "ladder" / "ladder.png"
     ladder_json = tmp_path / "ladder.json"
     assert (
         main(
@@ -106,8 +106,8 @@ def test_model_add_then_fit_then_diagnose_and_compare(
                 str(stribeck_csv),
                 "--model",
                 str(mpath),
-                "--plot",
-                str(plot),
+                "--out",
+                str(plot.parent),
                 "--json",
                 str(ladder_json),
             ]

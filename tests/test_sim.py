@@ -63,8 +63,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_demo_lockstep_writes_its_plot(tmp_path: Path) -> None:
-    png = tmp_path / "demo.png"
-    r = _cli("demo", "--lockstep", "--no-figures", "--plot", str(png))
+    png = tmp_path / "demo" / "demo_teo_shoulder.png"
+    r = _cli("demo", "--lockstep", "--no-figures", "--out", str(png.parent))
     assert r.returncode == 0, r.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert str(png.resolve()) in r.stdout

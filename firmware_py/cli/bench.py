@@ -76,7 +76,13 @@ KEYS = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("bench-results/bench.json"))
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("bench-results/bench.json"),
+        metavar="FILE",
+        help="the figures, one JSON file (bench-results/bench.json)",
+    )
     p.add_argument("--quick", action="store_true", help="short runs (5 s lateness, 3 s e2e)")
     p.add_argument("--only", default=None, help="comma-separated sections")
 

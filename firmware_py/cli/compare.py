@@ -2,20 +2,26 @@
 
 Each version in the model file's history is refitted on training blocks and scored on held-out
 contiguous time blocks (held-out RMS, fit %), compared with the version before it by ΔBIC on
-the effective sample size, and also scored as stored, without refitting.
+the effective sample size, and also scored as stored, without refitting. The plot, ladder.png,
+goes into --out DIR (default runs/compare-<time>/); --no-plot skips it.
 
 examples:
   firmware-py compare excite.csv --model model.toml
-  firmware-py compare excite.csv --model model.toml --joint 2 --plot ladder.png --json ladder.json
+  firmware-py compare excite.csv --model model.toml --joint 2 --out ladder/ --json ladder.json
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from firmware_py.cli.conventions import add_json_argument, write_json
+from firmware_py.cli.conventions import (
+    add_json_argument,
+    add_out_argument,
+    add_plot_argument,
+    out_dir,
+    write_json,
+)
 from firmware_py.data.capture import read_samples
 from firmware_py.data.samples import DataError, naming
 from firmware_py.diagnosis.ladder import ladder, ladder_table, plot_ladder
@@ -27,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="sample CSV, or a .log/.asc/.blf capture")
     p.add_argument("--model", required=True, help="the model file whose history to score")
     p.add_argument("--joint", type=int, help="joint (node) number")
-    p.add_argument("--plot", default=None, help="PNG of the error falling (default: ladder.png)")
+    add_out_argument(p, "compare", "the plot")
+    add_plot_argument(p, "the error falling, version by version (ladder.png)", default=True)
     add_json_argument(p, "the ladder")
     p.add_argument("--rest-speed", type=float, default=REST_SPEED, help="as for diagnose")
 
@@ -42,9 +49,10 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print(f"joint {node}: {len(rungs)} versions scored on {args.data}")
     print(ladder_table(rungs, floor))
-    plot = args.plot or str(Path(args.model).with_name("ladder.png"))
-    plot_ladder(rungs, floor, plot)
-    print(f"plot: {plot}")
+    if args.plot:
+        plot = out_dir(args, "compare") / "ladder.png"
+        plot_ladder(rungs, floor, str(plot))
+        print(f"plot: {plot}")
     if args.json:
         doc = {"joint": node, "noise_floor": floor, "versions": [r.as_json() for r in rungs]}
         write_json(args.json, doc)

@@ -1,7 +1,10 @@
 """The command-line conventions every command shares, so they are written once: python-can's
 bus options (``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``), ``--json [FILE]`` (no file
-means stdout), ``--out DIR`` defaulting to ``runs/<command>-<time>/``, ``--joint`` by node or by
-the config's joint name, and quantities with units (``30deg``, ``0.5rad/s``, ``20rpm``)."""
+means stdout), ``--out DIR`` defaulting to ``runs/<command>-<time>/`` on every command that
+writes several files or plots (``--out FILE`` only names one file a command writes: fit's model,
+bench's JSON, fw-plot's PNG), ``--plot``/``--no-plot`` a switch, never a path (the PNGs go into
+``--out DIR``), ``--joint`` by node or by the config's joint name, and quantities with units
+(``30deg``, ``0.5rad/s``, ``20rpm``)."""
 
 from __future__ import annotations
 
@@ -19,6 +22,20 @@ from typing import Any, NoReturn
 from firmware_py.fileio import write_atomic
 
 STDOUT = "-"
+
+# The two default interfaces, and why they differ (every -i help says so):
+# firmware-py's commands meet the emulator inside one process (demo, --sim, the Python API) and
+# must run with no hardware; the fw-* tools watch frames that other processes send, which python-
+# can's virtual bus (one process's alone) can never carry.
+DEFAULT_INTERFACE = "virtual"
+TOOLS_INTERFACE = "socketcan"
+_INTERFACE_WHY = {
+    DEFAULT_INTERFACE: "python-can's bus inside this one process, where the emulator and the "
+    "daemon meet with no hardware; a robot or a vcan: -i socketcan -c can0. The fw-* tools "
+    "default to socketcan",
+    TOOLS_INTERFACE: "a tool watches frames that other processes send, and python-can's virtual "
+    "bus lives inside one process. firmware-py's own commands default to virtual",
+}
 _json_stream: list[Any] = []  # where `--json` with no file writes while text goes to stderr
 
 # unit -> factor to SI, per kind of quantity; the first entry of each kind is its SI unit
@@ -78,6 +95,16 @@ def quantity(kind: str, bare: str | None = None, to: str | None = None) -> Calla
     return convert
 
 
+def interface_help(default: str | None, what: str = "") -> str:
+    """The -i help of every command: its default and why it is that one (virtual for
+    firmware-py, socketcan for the fw-* tools)."""
+    suffix = f" {what}" if what else ""
+    if default is None:
+        return f"python-can interface{suffix} (no default: -i socketcan -c can0, or --sim)"
+    why = _INTERFACE_WHY.get(default)
+    return f"python-can interface{suffix} (default {default}" + (f": {why})" if why else ")")
+
+
 def add_bus_arguments(
     p: argparse.ArgumentParser | Any,
     interface: str | None = None,
@@ -86,12 +113,7 @@ def add_bus_arguments(
 ) -> None:
     """python-can's spellings: -i/--interface, -c/--channel, -b/--bitrate."""
     suffix = f" {what}" if what else ""
-    p.add_argument(
-        "-i",
-        "--interface",
-        default=interface,
-        help=f"python-can interface{suffix} ({interface or 'see below'})",
-    )
+    p.add_argument("-i", "--interface", default=interface, help=interface_help(interface, what))
     p.add_argument(
         "-c", "--channel", default=channel, help=f"bus channel{suffix} ({channel or 'see below'})"
     )
@@ -133,6 +155,36 @@ def json_on_stdout() -> Iterator[None]:
             yield
     finally:
         _json_stream.pop()
+
+
+def add_out_argument(p: argparse.ArgumentParser | Any, command: str, what: str) -> None:
+    """--out DIR: where the files of one run go, ``runs/<command>-<time>/`` unless given."""
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"directory for {what} (default runs/{command}-<time>/)",
+    )
+
+
+def add_plot_argument(p: argparse.ArgumentParser | Any, what: str, default: bool) -> None:
+    """--plot/--no-plot: a switch on every command, never a path; the PNGs go into --out DIR.
+    On by default where the plot is what the command is for (demo, compare)."""
+    p.add_argument(
+        "--plot",
+        action=argparse.BooleanOptionalAction,
+        default=default,
+        help=f"write {what} as PNG into --out DIR (default {'on' if default else 'off'})",
+    )
+
+
+def out_dir(args: argparse.Namespace, command: str) -> Path:
+    """The run's --out DIR, created (the default one on first use)."""
+    if args.out is None:
+        args.out = default_out_dir(command)
+    args.out.mkdir(parents=True, exist_ok=True)
+    return args.out
 
 
 def default_out_dir(command: str, now: float | None = None) -> Path:

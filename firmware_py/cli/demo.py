@@ -4,7 +4,7 @@ A scripted hand drags the joint from hanging to horizontal and back, once with c
 off and once with it on (zfzg by default); a results table and a plot in the manner of seed
 000's Fig. 14 (current with and without compensation, and position, against time) follow. It
 then runs the acceptance experiments in lock-step simulated time (exact and repeatable) and
-prints their figures.
+prints their figures. The plot goes into --out DIR (default runs/demo-<time>/); --no-plot skips it.
 
 With no arguments both sides run in this process, in threads, on python-can's virtual bus, in
 real time at 500 Hz (two threads share one interpreter lock; if the emulator thread still falls
@@ -15,7 +15,7 @@ With --interface socketcan --channel vcan0 the emulator runs as its own process
 Examples:
   firmware-py demo
   firmware-py demo --json                 # the acceptance figures only, as one JSON object
-  firmware-py demo --mode lfzg --xi 0.5 --plot /tmp/demo.png
+  firmware-py demo --mode lfzg --xi 0.5 --out /tmp/demo   # /tmp/demo/demo_teo_shoulder.png
   firmware-py demo --interface socketcan --channel vcan0     # inside with-vcan
   firmware-py demo --arm jitri5           # six joints, 1937 g payload, Fig. 14, collision stop
   firmware-py demo --arm jitri5 --json --guide-s 60   # its figures; 10 min of guiding default
@@ -34,7 +34,15 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from firmware_py.cli.conventions import add_json_argument, write_json
+from firmware_py.cli.conventions import (
+    DEFAULT_INTERFACE,
+    add_json_argument,
+    add_out_argument,
+    add_plot_argument,
+    interface_help,
+    out_dir,
+    write_json,
+)
 from firmware_py.control import CompensationController, ControlLoop, JointLimits, make_config
 from firmware_py.control.bus import BusOpenError, open_bus
 from firmware_py.control.runner import Runner, RunOptions
@@ -63,11 +71,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="zfzg", choices=[m.value for m in Mode if m is not Mode.OFF])
     p.add_argument("--xi", type=float, default=0.5, help="friction share in lfzg (0.5)")
     p.add_argument(
-        "-i", "--interface", default="virtual", help="virtual (one process) or socketcan"
+        "-i",
+        "--interface",
+        default=DEFAULT_INTERFACE,
+        help=interface_help(DEFAULT_INTERFACE) + "; socketcan runs the emulator as a process",
     )
     p.add_argument("-c", "--channel", default=None, help="bus channel (vcan0 for socketcan)")
     p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 100 on vcan)")
-    p.add_argument("--plot", type=Path, default=Path("demo-results/demo_teo_shoulder.png"))
+    add_out_argument(p, "demo", "the plot")
+    add_plot_argument(p, "the session's plot (seed 000's Fig. 14)", default=True)
     p.add_argument(
         "--lockstep",
         "--sim",
@@ -131,10 +143,10 @@ def run(args: argparse.Namespace) -> int:
     for r in runs.values():
         st = r.stats(kt_link)
         print(f"{r.label:<18}" + "".join(f"{st.get(k, float('nan')):17.3f}" for k in keys))
-    path = plot_session(
-        runs, args.plot, kt_link, f"{sc.name}: hand-guiding with and without compensation ({clock})"
-    )
-    print(f"plot: {path.resolve()}")
+    if args.plot:
+        title = f"{sc.name}: hand-guiding with and without compensation ({clock})"
+        path = plot_session(runs, out_dir(args, "demo") / f"demo_{sc.name}.png", kt_link, title)
+        print(f"plot: {path.resolve()}")
     if not args.no_figures:
         print("\nacceptance figures (lock-step simulated time, true model):")
         print(_figures_table(acceptance_figures((sc, model))))

@@ -12,9 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-from firmware_py.cli.conventions import write_json
+from firmware_py.cli.conventions import out_dir, write_json
 from firmware_py.emulator.arm import arm_names
 from firmware_py.model import Mode
 from firmware_py.sim.arm import arm_figures, arm_scenario, fig14, peak_hand, plot_fig14
@@ -73,11 +72,10 @@ def run_arm_demo(args: argparse.Namespace) -> int:
     for n in sorted(off):
         ratio = on[n] / off[n] if off[n] > 0 else float("nan")
         print(f"{n:>6} {off[n]:10.3f} {on[n]:10.3f} {ratio:8.3f}")
-    path = args.plot
-    if path == Path("demo-results/demo_teo_shoulder.png"):
-        path = Path(f"demo-results/demo_{arm.name}_fig14.png")
-    plot_fig14(runs, path, f"{arm.name}: joint 2 current in teaching (seed 000, Fig. 14)")
-    print(f"plot: {path.resolve()}")
+    if args.plot:
+        path = out_dir(args, "demo") / f"demo_{arm.name}_fig14.png"
+        plot_fig14(runs, path, f"{arm.name}: joint 2 current in teaching (seed 000, Fig. 14)")
+        print(f"plot: {path.resolve()}")
     if not args.no_figures:
         print(f"\nacceptance figures (lock-step, true model, {args.guide_s:g} s of guiding):")
         print(figures_table(arm_figures(args.guide_s, arm)))

@@ -10,7 +10,8 @@ DATA is a sample CSV (t, joint, q, qd, i; optional qdd, temp, i_cmd, phase) or a
 
 examples:
   firmware-py diagnose excite.csv --terms offset,gravity,coulomb,viscous
-  firmware-py diagnose excite.csv --model model.toml --joint 1 --json diag.json --report out/
+  firmware-py diagnose excite.csv --model model.toml --joint 1 --json diag.json --out out/
+  firmware-py diagnose excite.csv --terms offset,gravity,coulomb,viscous --plot  # runs/diagnose-*/
   firmware-py diagnose capture.blf --joint 2 --terms offset,gravity,coulomb,viscous
   firmware-py diagnose sweep.csv --terms offset,gravity,coulomb,viscous --phase '*-ccw' \\
       --phase '*-cw'        # friction on the cruises alone: no inertia term needed
@@ -23,8 +24,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from firmware_py.cli.conventions import add_json_argument, write_json
+from firmware_py.cli.conventions import add_json_argument, add_plot_argument, out_dir, write_json
 from firmware_py.data.capture import read_samples
 from firmware_py.data.samples import DataError, naming
 from firmware_py.diagnosis.candidates import VOCABULARY
@@ -42,12 +44,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     base.add_argument("--model", help="a model file: its terms are the base; also scored as is")
     add_json_argument(p, "the result (currents in A)")
+    add_plot_argument(p, "the report (its plots and an index.html)", default=False)
     p.add_argument(
-        "--report",
         "--out",
-        dest="report",
+        "--report",
+        type=Path,
+        default=None,
         metavar="DIR",
-        help="write PNG plots and index.html to DIR (--out as elsewhere)",
+        help="directory for the report (default runs/diagnose-<time>/); --out alone implies "
+        "--plot, the report being all diagnose writes (--report DIR is the same)",
     )
     p.add_argument("--blocks", type=int, default=10, help="held-out time blocks (default 10)")
     p.add_argument(
@@ -120,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
     print(result.summary())
     if args.json and (written := write_json(args.json, result.as_json())) is not None:
         print(f"JSON written to {written}")
-    if args.report:
+    if args.plot or args.out is not None:
         from firmware_py.diagnosis.report import write_report
 
-        index = write_report(result, args.report)
+        index = write_report(result, out_dir(args, "diagnose"))
         print(f"report: {index}")
     return 0

@@ -27,7 +27,12 @@ from typing import Any
 
 import can
 
-from firmware_py.cli.conventions import add_bus_arguments, add_json_argument, write_json
+from firmware_py.cli.conventions import (
+    DEFAULT_INTERFACE,
+    add_bus_arguments,
+    add_json_argument,
+    write_json,
+)
 from firmware_py.emulator import EFFECT_DEFAULTS, EmulatorNode, Scenario, load_scenario
 from firmware_py.emulator.scenario import scenario_names
 from firmware_py.protocol import (
@@ -41,7 +46,7 @@ from firmware_py.protocol import (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_bus_arguments(p, interface="virtual", channel="vcan0")
+    add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0")
     p.add_argument("--scenario", default="teo_shoulder", help="name or TOML path (teo_shoulder)")
     p.add_argument("--joints", type=int, default=1, help="number of joints, nodes 1..N (1)")
     p.add_argument("--nodes", default=None, help="explicit node ids, e.g. 1,2,5")

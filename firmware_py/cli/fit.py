@@ -47,7 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--terms", help="comma-separated effects, e.g. offset,gravity,coulomb,viscous")
     g.add_argument("--model", type=Path, help="take the terms (and shapes) from this model file")
     p.add_argument("--joint", type=int, help="joint (node); needed if the data has several")
-    p.add_argument("--out", type=Path, required=True, help="model file to write (TOML)")
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="FILE", help="model file to write (TOML)"
+    )
     add_json_argument(p, "the fit report")
     p.add_argument("--note", default="", help="a note for the version history")
     p.add_argument(

@@ -38,7 +38,9 @@ from typing import Any
 from firmware_py.cli.conventions import (
     add_bus_arguments,
     add_json_argument,
-    default_out_dir,
+    add_out_argument,
+    add_plot_argument,
+    out_dir,
     progress_enabled,
     quantity,
     resolve_joint,
@@ -74,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--scenario", default="teo_shoulder", help="emulator scenario (--sim)")
     src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
     src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
-    add_bus_arguments(src, what="of a live bus, e.g. socketcan / can0")
+    add_bus_arguments(src, what="of a live bus")
     src.add_argument("--config", help="robot config TOML for a live bus (limits, rate)")
     p.add_argument(
         "--rate", type=quantity("frequency"), default=None, help="loop rate [Hz] (1000; config)"
@@ -90,18 +92,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="joint range [°, or 1.2rad]",
     )
     p.add_argument("--model", type=Path, help="model file whose gravity is fed forward")
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="output directory (runs/identify-<procedure>-<time>/)",
-    )
+    add_out_argument(p, "identify-<procedure>", "the capture, the CSV and the plots")
     add_json_argument(p, "the fitted parameters")
     p.add_argument(
         "--model-out", type=Path, help="put the identified terms into this model file (TOML)"
     )
-    p.add_argument("--plot", action="store_true", help="write a PNG per fit")
+    add_plot_argument(p, "a plot per fit (data, fit, residual)", default=False)
     p.add_argument("--quiet", action="store_true", help="no progress bar (none unless a tty)")
     p.add_argument("--rt", action="store_true", help="live: SCHED_FIFO, mlockall, no GC in loop")
     p.add_argument(
@@ -279,9 +275,7 @@ def run(args: argparse.Namespace) -> int:
         )
         vmax = args.velocity_limit or max(proc.max_speed, 1.0) + 1.0
         limits = experiment_limits(source, velocity=vmax, current=5.0)
-        if args.out is None:
-            args.out = default_out_dir(f"identify-{args.procedure}")
-        args.out.mkdir(parents=True, exist_ok=True)
+        out_dir(args, f"identify-{args.procedure}")
         capture = args.out / f"{args.procedure}.log"
         bar = _Bar(args.quiet, args.procedure)
         try:

@@ -20,6 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from firmware_py.cli.conventions import TOOLS_INTERFACE
 from firmware_py.protocol import plan_load
 from firmware_py.protocol.busload import WARN_LOAD
 
@@ -32,7 +33,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--joints", type=int, default=1, help="joints on nodes 1..N (1)")
     g.add_argument("--nodes", help="explicit node numbers, e.g. 2,3,5")
     p.add_argument("--names", help="joint names in node order, e.g. shoulder,elbow")
-    p.add_argument("-i", "--interface", default="socketcan", help="python-can interface")
+    p.add_argument(
+        "-i",
+        "--interface",
+        default=TOOLS_INTERFACE,
+        help="python-can interface written into robot.toml (default socketcan: init writes a "
+        "real robot's config; firmware-py's commands default to virtual without one)",
+    )
     p.add_argument("-c", "--channel", default="can0", help="bus channel (can0)")
     p.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")

@@ -43,7 +43,7 @@ import sys
 import time
 from pathlib import Path
 
-from firmware_py.cli.conventions import quantity
+from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help, quantity
 from firmware_py.control import (
     CompensationController,
     ConfigError,
@@ -68,7 +68,9 @@ DEFAULT_CONFIG = "teo_shoulder"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=DEFAULT_CONFIG, help="robot config TOML (teo_shoulder)")
     p.add_argument(
-        "-i", "--interface", help="python-can interface (config; embedded default virtual)"
+        "-i",
+        "--interface",
+        help=interface_help(DEFAULT_INTERFACE).replace("(default", "(the config's; else", 1),
     )
     p.add_argument("-c", "--channel", help="bus channel, e.g. can0 (config)")
     p.add_argument("-b", "--bitrate", type=int, help="bus bitrate for the load check (config)")

@@ -18,6 +18,7 @@ from typing import Any, NoReturn
 
 import can
 
+from firmware_py.cli.conventions import TOOLS_INTERFACE, interface_help
 from firmware_py.protocol.candump import timestamp_ns
 
 INTERFACES = ("virtual", "socketcan", "udp_multicast")
@@ -64,9 +65,9 @@ def add_source_arguments(p: argparse.ArgumentParser, channel_help: str) -> None:
     p.add_argument(
         "-i",
         "--interface",
-        default="socketcan",
+        default=TOOLS_INTERFACE,
         choices=INTERFACES,
-        help="python-can interface for live input (default socketcan)",
+        help=interface_help(TOOLS_INTERFACE, "for live input"),
     )
     p.add_argument("--file", type=Path, help="read a capture (.log .asc .blf) instead of a bus")
     p.add_argument(

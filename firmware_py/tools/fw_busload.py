@@ -19,7 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.cli.conventions import add_json_argument, write_json
+from firmware_py.cli.conventions import (
+    TOOLS_INTERFACE,
+    add_json_argument,
+    interface_help,
+    write_json,
+)
 from firmware_py.protocol.busload import (
     DEFAULT_BITRATE,
     DEFAULT_STATUS_HZ,
@@ -395,7 +400,13 @@ def build_parser() -> ToolParser:
     add_json_argument(pl, "the plan")
     me = sub.add_parser("measure", help="exact load, live or from a capture", epilog=EPILOG)
     add_channel_arguments(me, "live CAN channel, e.g. vcan0")
-    me.add_argument("-i", "--interface", default="socketcan", choices=("virtual", "socketcan"))
+    me.add_argument(
+        "-i",
+        "--interface",
+        default=TOOLS_INTERFACE,
+        choices=("virtual", "socketcan"),
+        help=interface_help(TOOLS_INTERFACE, "for live input"),
+    )
     me.add_argument("--file", type=Path, help="capture (.log .asc .blf)")
     me.add_argument("-b", "--bitrate", type=int, default=DEFAULT_BITRATE, help="bit/s (default 1M)")
     me.add_argument("--duration", type=float, help="live: stop after this many seconds")

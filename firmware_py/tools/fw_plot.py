@@ -29,7 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("capture", type=Path, help="a capture (.log .asc .blf) or a sample CSV")
     p.add_argument("signals", nargs="*", help=f"signals to plot ({', '.join(SIGNALS)})")
     p.add_argument("--joint", type=int, action="append", help="only this joint (repeatable)")
-    p.add_argument("--out", type=Path, help="PNG to write (default: the capture's name .png)")
+    p.add_argument(
+        "--out", type=Path, metavar="PNG", help="PNG to write (default: the capture's name .png)"
+    )
     a = p.parse_args(argv)
     signals = a.signals or ["q", "qd", "i", "i_cmd"]
     bad = [s for s in signals if s not in SIGNALS]

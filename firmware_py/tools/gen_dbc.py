@@ -546,7 +546,7 @@ def render(n_joints: int = MAX_JOINTS) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--joints", type=int, default=MAX_JOINTS, help="joints to generate (1-31)")
-    p.add_argument("--out", type=Path, default=DBC_PATH, help="output file")
+    p.add_argument("--out", type=Path, default=DBC_PATH, metavar="FILE", help="output file")
     p.add_argument("--check", action="store_true", help="compare instead of writing")
     a = p.parse_args(argv)
     if not 1 <= a.joints <= 31:
