@@ -97,7 +97,7 @@ def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
     )
     assert main(["fit", data, "--joint", "1", "--model", str(model), "--out", str(model)]) == 0
     out = tmp_path / "ladder.json"
-    plot = tmp_path / "ladder.png"
+    plot = tmp_path / "ladder" / "ladder.png"  # compare --out DIR: ladder.png in it
     rc = main(
         [
             "compare",
@@ -108,8 +108,8 @@ def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
             "1",
             "--json",
             str(out),
-            "--plot",
-            str(plot),
+            "--out",
+            str(plot.parent),
         ]
     )
     assert rc == 0
