@@ -8,6 +8,13 @@ Procedures (seed 000 = JITRI5 link, seed 001 = TEO shoulder):
   torque-steps  14 constant currents −1…+1 A: steady velocity (or the velocity reached before the
                 joint limit), eq. 20 per direction, eq. 22 + τ_fg of eq. 23  (seed 001)
   excite        a band-limited multi-sine over the range: general-purpose data for fit/diagnose
+  arm-gravity   (an arm) excite on every gravity-loaded joint in turn, the others held, at each
+                --hold pose; fit the gravity base parameters from all joints' data; write the
+                identified URDF (docs/arm-identification.md). With --data CSV...: fit only.
+
+On an arm (--arm with --sim, and --config naming its [arm]): the procedure runs on --joint
+while every other joint is held at the --hold pose (PI loops + the arm model's gravity fed
+forward); the CSV holds every joint's rows (phase "hold" for the held ones).
 
 The joint is driven in current mode with position and velocity PI loops in the controller; the
 loop's limits and e-stop apply, and the experiment stops itself (current to zero) on an e-stop,
@@ -25,6 +32,9 @@ Examples:
   firmware-py identify torque-steps --joint 1 --sim --scenario teo_shoulder --model osc.toml
   firmware-py identify angle-sweep --joint 1 -i socketcan -c can0 --range -5 95
   firmware-py identify excite --joint 1 --sim --scenario teo_shoulder --effect stribeck=on
+  firmware-py identify excite --sim --arm jitri5 --config jitri5 --joint 3 --hold 0 30 30 20 30 0
+  firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --seconds 10 --out runs/g
+  firmware-py identify arm-gravity --config jitri5 --data runs/g/excite-*.csv --out runs/g2
 """
 
 from __future__ import annotations
@@ -58,7 +68,7 @@ SIM_START = {"teo_shoulder": 0.0, "basic": 0.0, "jitri_link": -90.0}  # where ea
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("procedure", choices=PROCEDURES)
+    p.add_argument("procedure", choices=(*PROCEDURES, "arm-gravity"))
     p.add_argument(
         "--joint",
         help="node number or the config's joint name (default: the only joint; 1 with --sim)",
@@ -72,6 +82,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="lock-step against the emulator (--lockstep as for demo)",
     )
     src.add_argument("--scenario", default="teo_shoulder", help="emulator scenario (--sim)")
+    arm = p.add_argument_group("an arm")
+    arm.add_argument("--arm", help="emulated arm (--sim): a shipped arm (jitri5) or its TOML")
+    arm.add_argument(
+        "--hold",
+        type=float,
+        nargs="+",
+        metavar="DEG",
+        help="held pose(s) [°], n angles each (arm-gravity: several poses; default two)",
+    )
+    arm.add_argument("--data", nargs="+", type=Path, metavar="CSV", help="arm-gravity: fit these")
+    arm.add_argument("--urdf-out", type=Path, help="arm-gravity: the identified URDF's path")
     src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
     src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
     add_bus_arguments(src, what="of a live bus, e.g. socketcan / can0")
@@ -216,6 +237,15 @@ def run(args: argparse.Namespace) -> int:
         run_sim,
     )
 
+    if args.arm or args.procedure == "arm-gravity":
+        from firmware_py.cli.identify_arm import run_arm
+
+        try:
+            opts = _options(args)
+        except ValueError as e:
+            print(f"firmware-py identify: {e}", file=sys.stderr)
+            return 2
+        return run_arm(args, opts)
     if not args.sim and args.config and not (args.interface and args.channel):
         try:  # a live bus named by the config, as `firmware-py run --config` reads it
             live = load_config(args.config)

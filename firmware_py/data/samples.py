@@ -148,3 +148,23 @@ def check_time(s: Samples) -> None:
                 f"{s.source}: row {k + 2}, column t: time {t[bad[0] + 1]} does not increase "
                 f"(previous {t[bad[0]]}) for joint {node}"
             )
+
+
+def concatenate(parts: list[Samples], gap_s: float = 1.0) -> Samples:
+    """Several recordings as one, each later one shifted in time to start ``gap_s`` after the
+    one before ends (a gap the derivative and the held-out blocks see as a new run)."""
+    if not parts:
+        raise DataError("no samples to concatenate")
+    names = [c for c in parts[0].columns if all(p.has(c) for p in parts)]
+    cols: dict[str, list[np.ndarray]] = {c: [] for c in names}
+    offset = 0.0
+    for p in parts:
+        t = np.asarray(p["t"], float)
+        shift = offset - (float(t.min()) if len(t) else 0.0)
+        for c in names:
+            cols[c].append(t + shift if c == "t" else p[c])
+        if len(t):
+            offset = float(t.max()) + shift + gap_s
+    return Samples(
+        {c: np.concatenate(v) for c, v in cols.items()}, " + ".join(p.source for p in parts)
+    )

@@ -102,6 +102,11 @@ class ExperimentSource:
         return 0.0 if self._t0 is None or self._t_last is None else self._t_last - self._t0
 
     @property
+    def last_phase(self) -> str:
+        """The phase of the latest recorded sample ("" before the first)."""
+        return self._phases[-1] if self._phases else ""
+
+    @property
     def step(self) -> int:
         """Index of the segment running now (for progress)."""
         return max(self._index, 0)

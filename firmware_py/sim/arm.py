@@ -56,12 +56,17 @@ def arm_controller(
     collision: CollisionConfig | None = None,
     backend: str = "auto",
     rate_hz: float = 1000.0,
+    urdf: str | Path | None = None,
+    payload_kg: float | None = None,
 ) -> ArmController:
-    """The daemon's controller with the arm's true parameters (the URDF, Kt·N, N²·Jm, friction)."""
+    """The daemon's controller with the arm's true parameters (the URDF, Kt·N, N²·Jm, friction);
+    ``urdf`` and ``payload_kg`` give it another description (an identified or a wrong one)."""
     nodes = tuple(range(1, arm.n + 1))
     models = {n: truth_model(j) for n, j in zip(nodes, arm.joints, strict=True)}
+    if payload_kg is None:
+        payload_kg = arm.payload_kg if payload_known else 0.0
     return ArmController(
-        make_dynamics(arm.urdf, backend),
+        make_dynamics(urdf or arm.urdf, backend),
         nodes,
         models,
         [j.joint.kt_link for j in arm.joints],
@@ -69,7 +74,7 @@ def arm_controller(
         mode,
         rate_hz=rate_hz,
         collision=collision or CollisionConfig(),
-        payload_kg=arm.payload_kg if payload_known else 0.0,
+        payload_kg=payload_kg,
         payload_com_m=arm.payload_com_m,
     )
 
@@ -148,10 +153,16 @@ def random_poses(n: int, seed: int = 5) -> np.ndarray:
 
 
 def hold(
-    arm: ArmScenario | None = None, poses: int = 5, mode: Mode = Mode.GRAVITY, seed: int = 5
+    arm: ArmScenario | None = None,
+    poses: int = 5,
+    mode: Mode = Mode.GRAVITY,
+    seed: int = 5,
+    urdf: str | Path | None = None,
+    payload_kg: float | None = None,
 ) -> tuple[float, list[float]]:
     """Worst joint drift [°] over 2 s after release, over ``poses`` random drags: each drag
-    takes 3.5 s on a minimum-jerk path, the hand holds the pose 1 s (it settles), lets go."""
+    takes 3.5 s on a minimum-jerk path, the hand holds the pose 1 s (it settles), lets go.
+    ``urdf`` / ``payload_kg``: what the controller is told, if not the truth."""
     arm = arm or arm_scenario()
     P = random_poses(poses + 1, seed)
     drifts = []
@@ -160,7 +171,8 @@ def hold(
         t1 = 0.2 + 3.5
         rel = t1 + 1.0
         hands = hold_hands(a, P[p], P[p + 1], 0.2, t1, rel)
-        run = run_arm(a, arm_controller(a, mode), rel + OBSERVE_S, hands)
+        ctl = arm_controller(a, mode, urdf=urdf, payload_kg=payload_kg)
+        run = run_arm(a, ctl, rel + OBSERVE_S, hands)
         i = int(np.searchsorted(run.result.t, rel))
         q = run.q()
         drifts.append(float(np.degrees(np.abs(q[i:] - q[i]).max())))
