@@ -19,6 +19,8 @@ import pytest
 from firmware_py.cli.main import main
 from firmware_py.control import load_config
 from firmware_py.data import Samples, read_csv
+from firmware_py.data.samples import concatenate
+from firmware_py.diagnosis.diagnose import diagnose
 from firmware_py.identification.arm_gravity import (
     fit_gravity,
     link_parameters,
@@ -169,6 +171,30 @@ def test_identified_urdf_carries_the_fitted_base_parameters(truth: dict, tmp_pat
     rng = np.random.default_rng(4)
     for q in rng.uniform(-3, 3, (50, 6)):
         assert np.abs(dyn.gravity(q) - true_dyn.gravity(q)).max() < 1e-9
+
+
+# --- the diagnosis with the arm's regressor ------------------------------------------------
+def test_diagnosis_names_gravity_on_multi_joint_data_and_the_arm_regressor_explains_it(
+    truth: dict,
+) -> None:
+    data = concatenate([truth["runs"][3], truth["runs"][5]])  # joint 5 at two held poses
+    no_gravity = ["offset", "coulomb", "viscous", "inertia"]
+    d = diagnose(data, no_gravity, 5, urdf="jitri5", velocity_source="measured")
+    assert d.verdict == "gravity"
+    assert d.candidates[0].effect == "gravity"
+    single = diagnose(data, [*no_gravity, "gravity"], 5, velocity_source="measured")
+    with_arm = diagnose(
+        data, [*no_gravity, "gravity"], 5, urdf="jitri5", velocity_source="measured"
+    )
+    assert with_arm.verdict == "none"
+    assert with_arm.base.heldout_rms < 2 * with_arm.noise_floor
+    assert single.base.heldout_rms > 10 * with_arm.base.heldout_rms  # cos/sin of q5 alone
+
+
+def test_diagnosis_refuses_an_arm_without_every_joint(truth: dict) -> None:
+    one = truth["runs"][3].joint(5)
+    with pytest.raises(ValueError, match="needs joints"):
+        diagnose(one, ["offset", "coulomb"], 5, urdf="jitri5")
 
 
 # --- the command line --------------------------------------------------------------------
@@ -327,3 +353,18 @@ def test_held_gravity_drift_falls_with_the_identified_urdf(session: dict) -> Non
     after, _ = hold(arm, poses=2, urdf=session["out"] / "jitri5_identified.urdf", payload_kg=1.0)
     assert before > 5.0  # degrees: the wrong model lets the arm sag
     assert after < 0.5
+
+
+@pytest.mark.slow
+def test_diagnosis_on_the_emulated_arm_names_gravity_then_ends_near_noise(session: dict) -> None:
+    (a,) = session["out"].glob("excite-j5-*.csv")
+    (b,) = (session["out"] / "b").glob("excite-j5-*.csv")
+    data = concatenate([read_csv(a), read_csv(b)])
+    no_gravity = ["offset", "coulomb", "viscous", "inertia"]
+    d = diagnose(data, no_gravity, 5, urdf="jitri5", phases=["excite"])
+    assert d.verdict == "gravity"
+    single = diagnose(data, [*no_gravity, "gravity"], 5, phases=["excite"])
+    done = diagnose(data, [*no_gravity, "gravity"], 5, urdf="jitri5", phases=["excite"])
+    assert done.verdict == "none"
+    assert done.base.heldout_rms < 2 * done.noise_floor
+    assert single.base.heldout_rms > 10 * done.base.heldout_rms

@@ -19,6 +19,7 @@ from firmware_py.diagnosis.shortfall import Shortfall
 from firmware_py.diagnosis.spectrum import PEAK_RATIO, SpatialSpectrum
 from firmware_py.estimation.search import Searcher
 from firmware_py.model.arm_regressor import base_columns
+from firmware_py.model.arm_terms import ARM_COLUMN, ArmGravity
 from firmware_py.model.terms import TERM_TYPES, Term, make_term
 
 VOCABULARY = (
@@ -111,6 +112,8 @@ def skip_reason(
         return "no i_cmd column: back-EMF shows only as commanded vs measured current"
     if effect == "backemf" and shortfall is not None and not shortfall.found:
         return shortfall.sentence()
+    if effect == "gravity" and ARM_COLUMN in state and not np.any(state[ARM_COLUMN]):
+        return "the arm's gravity has no torque on this joint (its axis is along gravity)"
     if effect in NEEDS_GRAVITY and "gravity" not in base:
         return "needs gravity in the model"
     if effect == "presliding":
@@ -214,6 +217,14 @@ def arm_inertia(state: Mapping[str, np.ndarray], rows: np.ndarray) -> Prepared:
     return Prepared(make_term("inertia", arm_columns=cols), 0, note)
 
 
+def arm_gravity(columns: np.ndarray) -> Prepared:
+    """``gravity`` on multi-joint data with the arm's URDF: the joint's row of the arm's gravity
+    regressor, along the combinations of link parameters these rows excite."""
+    t = ArmGravity.from_data(columns)
+    note = f"the arm's gravity row: {len(t.directions)} combinations of link parameters excited"
+    return Prepared(t, 0, note)
+
+
 def prepare(
     effect: str,
     searcher: Searcher,
@@ -232,6 +243,8 @@ def prepare(
         return Prepared(t, 1, f"transmitted load = gravity + {j:.3g} A·s²/rad × q̈")
     if effect == "inertia" and "arm_inertia" in state:
         return arm_inertia(state, searcher.rows)
+    if effect == "gravity" and ARM_COLUMN in state:
+        return arm_gravity(searcher.state[ARM_COLUMN])
     if effect == "stribeck":
         return _stribeck(searcher)
     if effect == "cogging":

@@ -28,6 +28,7 @@ from firmware_py.diagnosis.candidates import (
     CONFUSABLE,
     VOCABULARY,
     Prepared,
+    arm_gravity,
     arm_inertia,
     physical,
     prepare,
@@ -51,8 +52,9 @@ from firmware_py.estimation.selection import (
 )
 from firmware_py.estimation.solver import BlockGram, fit_structure, heldout_predictions
 from firmware_py.model.arm_regressor import ArmRegressor
+from firmware_py.model.arm_terms import ARM_COLUMN
 from firmware_py.model.model import JointModel
-from firmware_py.model.terms import BackEMF, Inertia, Term
+from firmware_py.model.terms import BackEMF, Gravity, Inertia, Term
 
 CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's...
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
@@ -125,11 +127,16 @@ def _selections(
 # --- stage 2 ---------------------------------------------------------------------------------
 def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[slice]) -> None:
     """Shape parameters of base terms that have not been fitted yet (zero coefficients); on
-    arm data a fresh ``inertia`` becomes the arm's rigid-body row."""
+    arm data a fresh ``inertia`` becomes the arm's rigid-body row, a fresh ``gravity`` the
+    arm's gravity row."""
     for k, t in enumerate(model.terms):
         fresh = not np.any(t.coefs)
         if isinstance(t, Inertia) and fresh and not t.arm_columns and "arm_inertia" in sel.state:
             model.terms[k] = arm_inertia(sel.state, sel.rows).term
+            continue
+        arm_g = sel.state.get(ARM_COLUMN)
+        if isinstance(t, Gravity) and fresh and arm_g is not None and np.any(arm_g[sel.rows]):
+            model.terms[k] = arm_gravity(arm_g[sel.rows]).term
             continue
         if t.effect not in SHAPED_IN_BASE or np.any(t.coefs):
             continue
@@ -438,7 +445,8 @@ def diagnose(
 ) -> Diagnosis:
     """Diagnose one joint's data against the base model (a fitted model, or effect names).
     With ``urdf`` (the arm's description; the data holding every joint), ``inertia`` is the
-    joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``)."""
+    joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``) and
+    ``gravity`` its gravity row (``firmware_py.model.arm_terms.ArmGravity``)."""
     given = base if isinstance(base, JointModel) else JointModel.from_effects(base)
     arm = ArmRegressor(urdf) if urdf is not None else None
     sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)

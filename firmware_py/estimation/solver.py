@@ -198,5 +198,5 @@ def fit_structure(
         set_coefs(model, gram.unscale(gram.fit()))
         _keep_unexcited(model, x, kept)
         if own_gravity:
-            s["ig"] = model.gravity_current(s["q"])
+            s["ig"] = model.gravity_current(s["q"], s)
     return x, gram, s

@@ -58,12 +58,16 @@ class JointModel:
         return JointModel([t.copy() for t in self.terms])
 
     # --- vectorised (fit, diagnosis) ----------------------------------------------------
-    def gravity_current(self, q: np.ndarray) -> np.ndarray:
+    def gravity_current(
+        self, q: np.ndarray, state: Mapping[str, np.ndarray] | None = None
+    ) -> np.ndarray:
+        """The gravity terms' current at q; ``state`` for a term that needs more than q (an
+        arm's gravity needs every joint's angle)."""
         q = np.asarray(q, float)
         out = np.zeros_like(q)
         for t in self.terms:
             if t.group is Group.GRAVITY:
-                out += t.predict({"q": q})
+                out += t.predict({"q": q} if state is None else state)
         return out
 
     def with_ig(self, s: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -73,7 +77,7 @@ class JointModel:
         d = dict(s)
         if "ig" in d and not any(t.group is Group.GRAVITY for t in self.terms):
             return d
-        d["ig"] = self.gravity_current(d["q"])
+        d["ig"] = self.gravity_current(d["q"], d)
         return d
 
     def regressor_matrix(self, s: Mapping[str, np.ndarray]) -> tuple[np.ndarray, list[slice]]:
