@@ -33,7 +33,7 @@ class ArmGravity(Term):
     directions: tuple[tuple[float, ...], ...] = ()  # (r, p): each a unit vector in β space
     effect: ClassVar[str] = "gravity"
     group: ClassVar[Group] = Group.GRAVITY
-    signature: ClassVar[Signature] = Signature("q", "even", "odd", 1.0)
+    signature: ClassVar[Signature] = Signature("q")
     needs: ClassVar[tuple[str, ...]] = ("q", ARM_COLUMN)
 
     @classmethod
