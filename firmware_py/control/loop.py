@@ -279,6 +279,8 @@ class ControlLoop:
             for n in self.nodes
             if joints[n].frozen and joints[n].drive_state is DriveState.ENABLED
         ]
+        if not frozen and not any(self.safety.stuck.values()):
+            return False  # nothing frozen, nothing counting: check_stuck would only reset zeros
         rest = self._holding(joints, frozen) if frozen else {}  # type: ignore[misc]
         trip = self.safety.check_stuck(self.cycle_index, joints, rest)
         if trip is not None:
