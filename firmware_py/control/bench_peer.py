@@ -35,21 +35,36 @@ def models_for(nodes: tuple[int, ...]) -> dict[int, JointModel]:
     return {n: mf.joint(1 + (n - 1) % 6) for n in nodes}
 
 
+FEED_PERIOD = 2048  # the feeder's frames repeat after this many calls (counters wrap in it)
+
+
 class LayoutFeeder:
     """Stands in for the drives: per call, each joint's feedback in the layout (Encoder +
-    Current, or one Feedback frame), counters advancing and positions moving."""
+    Current, or one Feedback frame), counters advancing and positions moving. The frames of
+    one period are built once and sent again (python-can copies a frame per receiver), so the
+    drives' stand-in costs the benchmarked process its sends only, as hardware would cost it
+    nothing."""
 
     def __init__(self, bus: can.BusABC | None, nodes: tuple[int, ...], layout: str) -> None:
         self.bus, self.nodes, self.layout = bus, nodes, layout
         self.codec = default_codec()
         self.k = 0
+        self._made: dict[int, list[can.Message]] = {}
 
     def frames(self) -> list[can.Message]:
+        self.k += 1
+        key = self.k % FEED_PERIOD
+        out = self._made.get(key)
+        if out is None:
+            out = self._made[key] = self._build(key)
+        return out
+
+    def _build(self, k: int) -> list[can.Message]:
         c = self.codec
-        k = self.k = self.k + 1
         out = []
+        half = FEED_PERIOD // 2
         for n in self.nodes:
-            ph = ((k + n) % 2000) / 1000.0  # a triangle: no jump the plausibility check trips
+            ph = ((k + n) % FEED_PERIOD) / half  # a triangle: no jump the plausibility check trips
             q = 0.5 + 0.3 * (ph if ph <= 1.0 else 2.0 - ph)
             if self.layout == "separate":
                 out.append(
