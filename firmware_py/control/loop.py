@@ -261,9 +261,7 @@ class ControlLoop:
             scale = max(0.0, 1.0 - (self.cycle_index - self._ramp_start) / self._ramp_cycles)
         limit = self.safety.limit
         if self._group is not None:  # packed layouts: the cycle's currents, then its frames
-            pending, last, get = self._pending, self.last_cmd, cmds.get
-            for node in self.nodes:
-                pending[node] = last[node] = limit(node, scale * get(node, 0.0))
+            self.safety.limit_into(self.nodes, cmds, scale, self._pending, self.last_cmd)
             self.last_mode = SetpointMode.CURRENT
         else:
             for node in self.nodes:

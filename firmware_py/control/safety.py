@@ -278,6 +278,41 @@ class Safety:
         self.prev[node] = current
         return current
 
+    def limit_into(
+        self,
+        nodes: tuple[int, ...],
+        cmds: Mapping[int, float],
+        scale: float,
+        out: dict[int, float],
+        also: dict[int, float],
+    ) -> None:
+        """``out[n] = also[n] = limit(n, scale * cmds.get(n, 0.0))`` for every node, in one
+        loop (the packed layouts' cycle; a test checks it against ``limit`` node by node)."""
+        get, prev, lims, isfinite = cmds.get, self.prev, self.limits, math.isfinite
+        dt = self._dt
+        for node in nodes:
+            lim = lims[node]
+            current = scale * get(node, 0.0)
+            if not isfinite(current):
+                self.nonfinite[node] += 1
+                current = 0.0
+            top = lim.current
+            if current > top:
+                current = top
+                self.clamped[node] += 1
+            elif current < -top:
+                current = -top
+                self.clamped[node] += 1
+            p = prev[node]
+            step = lim.slew_A_per_s * dt
+            if current > p + step:
+                current = p + step
+                self.slewed[node] += 1
+            elif current < p - step:
+                current = p - step
+                self.slewed[node] += 1
+            prev[node] = out[node] = also[node] = current
+
     def zero(self, node: int) -> None:
         """The drive is disabled: the next enable starts slewing from 0 A."""
         self.prev[node] = 0.0
