@@ -10,7 +10,8 @@ Sections (run in this order; --only picks some):
   work      one cycle for 6 joints: decode 12 frames, compute, encode and send 6
   ingest    frames per second the daemon drains from a full queue
   lateness  the 1 kHz runner for 60 s (5 s with --quick): normal, --rt, --rt with spin
-  e2e       daemon and emulator as two processes over udp_multicast inside with-netns
+  e2e       daemon and emulator as two processes over udp_multicast inside with-netns,
+            separate and packed layouts (e2e_*, e2e_packed_*)
   arm       6 coupled joints: g(q) own vs Pinocchio, daemon work per cycle with g(q) and the
             collision monitor next to 6 single links, emulator CPU s per simulated s
   diagnose  diagnosis timing, when firmware_py.diagnosis provides bench_section(quick)

@@ -13,7 +13,8 @@ order, and other packages may add theirs with ``register`` (the diagnosis timing
 - ``lateness``: the real-time runner at 1 kHz for 60 s (quick: 5 s), normal scheduling and
   ``--rt``; each cycle does the 6-joint work, the 12 frames are fed between cycles.
 - ``ingest``: frames per second the daemon's drain takes in from a full queue.
-- ``e2e``: see ``firmware_py.sim.bench_e2e`` (two processes, udp_multicast, with-netns).
+- ``e2e``: see ``firmware_py.sim.bench_e2e`` (two processes, udp_multicast, with-netns; the
+  separate and the packed layout).
 """
 
 from __future__ import annotations
