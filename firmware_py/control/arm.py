@@ -266,8 +266,9 @@ class ArmController:
         self._stop_gain = np.zeros(n)  # A per rad/s while stopping
         self._said: list[str] = []
         self.last_gravity_A = np.zeros(n)
-        self._rest_key: object = None
-        self._rest: dict[int, AtRest] = {}
+        self._rest_key: object = None  # (q of every joint, payload) of ``_rest_ig``
+        self._rest_ig = np.zeros(n)
+        self._rest_joint: dict[int, tuple[float, float, float, float]] = {}  # q, T → static, stick
 
     # --- operator actions -----------------------------------------------------------------
     def set_mode(self, mode: Mode | str, xi: float | None = None) -> None:
@@ -356,21 +357,29 @@ class ArmController:
 
     def holding(self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]) -> dict[int, AtRest]:
         """``AtRest`` of ``nodes``: the chain's g(q) (with the announced payload) over Kt·N
-        plus each joint's static terms, and its model's standstill friction (cached on q)."""
+        plus each joint's static terms, and its model's standstill friction. g(q) is cached on
+        every joint's q; each joint's model terms on its own q and temperature, and only the
+        joints asked for are evaluated (in guiding some joints rest while others move)."""
         js = [fb.get(node) for node in self.nodes]
         if any(j is None or not j.seen for j in js):
             return {}
         q = tuple(j.q for j in js)  # type: ignore[union-attr]
         key = (q, self.payload_kg, self.payload_com)
         if self._rest_key != key:
-            ig = self.dyn.gravity(np.asarray(q)) / self.ktn
-            temps = [j.temp if math.isfinite(j.temp) else 25.0 for j in js]  # type: ignore[union-attr]
-            self._rest = {}
-            for k, node in enumerate(self.nodes):
-                static, stick = self.friction.models[node].at_rest(q[k], temps[k])
-                self._rest[node] = AtRest(float(ig[k]) + static, stick)
+            self._rest_ig = self.dyn.gravity(np.asarray(q)) / self.ktn
             self._rest_key = key
-        return {n: self._rest[n] for n in nodes if n in self._rest}
+        out = {}
+        for k, node in enumerate(self.nodes):
+            if node not in nodes:
+                continue
+            j = js[k]
+            temp = j.temp if math.isfinite(j.temp) else 25.0  # type: ignore[union-attr]
+            c = self._rest_joint.get(node)
+            if c is None or c[0] != q[k] or c[1] != temp:
+                c = (q[k], temp, *self.friction.models[node].at_rest(q[k], temp))
+                self._rest_joint[node] = c
+            out[node] = AtRest(float(self._rest_ig[k]) + c[2], c[3])
+        return out
 
     def finished(self, t: float) -> bool:
         return False

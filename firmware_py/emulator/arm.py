@@ -35,6 +35,7 @@ from firmware_py.emulator.scenario import DriveConfig, JointParams, Scenario, sc
 
 ARM_DIR = Path(__file__).resolve().parent / "arms"
 CHUNK_HZ = 1000.0  # M(q) and h(q, q̇) are recomputed at least this often
+NOISE_BLOCK = 4096  # Hall noise numbers drawn at a time per joint
 
 # the effects JointPhysics has that the arm implements across joints
 ARM_EFFECTS = (
@@ -221,6 +222,10 @@ class ArmPhysics:
         self._tip_joint = tip.parentJoint
         self._tip_placement = tip.placement
         self.rngs = [np.random.default_rng(seed * 1000 + k + 1) for k in range(n)]
+        # each joint's Hall noise is drawn from its stream in blocks (the same numbers, in the
+        # same order, as one draw per chunk: a draw costs more than the numbers it makes)
+        self._noise_buf = [np.zeros(0) for _ in range(n)]
+        self._noise_pos = [0] * n
         self.params: list[JointParams] = [j.joint for j in arm.joints]
         P = self.params
         self.ktn = np.array([p.kt_link for p in P])
@@ -241,6 +246,15 @@ class ArmPhysics:
         self.pll_ki = wb * wb * self.dt
         self.brake_t = np.array([p.brake_torque_Nm for p in P])
         self.ambient = np.array([p.ambient_C for p in P])
+        # per-joint constants the 1 ms chunks read (kept as arrays: the lock-step cycle is
+        # short, and rebuilding them from the parameter list cost a tenth of it)
+        self._R0 = np.array([p.resistance_ohm for p in P])
+        self._alpha = np.array([p.copper_alpha_per_K for p in P])
+        self._L = np.array([p.inductance_H for p in P])
+        self._rth = np.array([p.thermal_resistance_K_W for p in P])
+        self._cap = np.array([p.heat_capacity_J_K for p in P])
+        self._lower = np.tril_indices(n, -1)  # crba fills the upper triangle of M
+        self.model.armature = np.zeros(n)  # the rotors are the kernel's (N²·Jm per joint)
         # state: the kernel's matrix, one row per quantity (q, qd, ... are views of its rows)
         import firmware_py.emulator.arm_kernel as K
 
@@ -382,16 +396,22 @@ class ArmPhysics:
             self._P = self._param_matrix()
 
     def _resistance(self) -> None:
-        P = self.params
-        R0 = np.array([p.resistance_ohm for p in P])
-        alpha = np.array([p.copper_alpha_per_K for p in P])
-        L = np.array([p.inductance_H for p in P])
-        self.R = R0 * (1.0 + alpha * (self.temperature - self.ambient))
-        self.a_el = np.exp(-self.R * self.dt / L)
+        self.R = self._R0 * (1.0 + self._alpha * (self.temperature - self.ambient))
+        self.a_el = np.exp(-self.R * self.dt / self._L)
         if not hasattr(self, "_P"):
             self._P = self._param_matrix()
         self._P[self._K.P_INVR] = 1.0 / self.R
         self._P[self._K.P_AEL] = self.a_el
+
+    def _standard_normal(self, k: int, n: int) -> np.ndarray:
+        """The next n numbers of joint k's noise stream."""
+        buf, pos = self._noise_buf[k], self._noise_pos[k]
+        if pos + n > len(buf):
+            buf = np.concatenate([buf[pos:], self.rngs[k].standard_normal(max(NOISE_BLOCK, n))])
+            pos = 0
+            self._noise_buf[k] = buf
+        self._noise_pos[k] = pos + n
+        return buf[pos : pos + n]
 
     def set_hand(self, k: int, fn: HandFn | None, t0: float) -> None:
         self.hands[k] = fn
@@ -533,7 +553,7 @@ class ArmPhysics:
         for k in range(nj):
             s = self.hall_sigma[k]
             if s > 0:
-                noise[:, k] = self.rngs[k].standard_normal(n) * s
+                noise[:, k] = self._standard_normal(k, n) * s
         flags = np.array(
             [
                 self.load_on,
@@ -549,7 +569,6 @@ class ArmPhysics:
         bridge_a = np.asarray(bridge, dtype=np.int64)
         icmd_a = np.asarray(i_cmd, dtype=float)
         brake_a = np.asarray(brake, dtype=np.bool_)
-        model.armature = np.zeros(nj)
         done = 0
         f_max = 0.0
         while done < n:
@@ -557,8 +576,8 @@ class ArmPhysics:
             t = t_start + done * dt
             q = S[K.S_Q].copy()
             v = S[K.S_V].copy()
-            M = pin.crba(model, data, q)
-            M = np.triu(M) + np.triu(M, 1).T
+            M = pin.crba(model, data, q).copy()
+            M[self._lower] = M.T[self._lower]
             h = pin.nonLinearEffects(model, data, q, v).copy()
             g = pin.computeGeneralizedGravity(model, data, q).copy() if self.lift_on else h
             ext = np.zeros(nj)
@@ -606,12 +625,9 @@ class ArmPhysics:
         if f_max > 0.0 and self.contact_first_substep is None:
             self.contact_first_substep = self.substep - n
         tn = n * dt
-        prm = self.params
         heat = S[K.S_ACCI2] * dt * self.R
-        rth = np.array([p.thermal_resistance_K_W for p in prm])
-        cap = np.array([p.heat_capacity_J_K for p in prm])
-        loss = (self.temperature - self.ambient) / rth * tn
-        self.temperature = self.temperature + (heat - loss) / cap
+        loss = (self.temperature - self.ambient) / self._rth * tn
+        self.temperature = self.temperature + (heat - loss) / self._cap
         self._resistance()
 
 
