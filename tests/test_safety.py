@@ -36,6 +36,7 @@ from firmware_py.control.ctlsock import ControlSocket
 from firmware_py.control.loop import Phase
 from firmware_py.control.safety import STUCK_S
 from firmware_py.control.validate import check_models
+from firmware_py.emulator import HandScript, Push
 from firmware_py.fileio import atomic_path, write_atomic
 from firmware_py.model import Mode, ModelFile, ModelFileError
 from firmware_py.protocol import (
@@ -48,7 +49,7 @@ from firmware_py.protocol import (
 )
 from firmware_py.protocol.control_socket import SocketDirError, socket_path
 from firmware_py.sim import LockStep
-from firmware_py.sim.experiments import acceptance_setup
+from firmware_py.sim.experiments import acceptance_setup, off_fall
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
 from firmware_py.sim.safety_bench import stuck_run
 
@@ -132,40 +133,42 @@ def test_a_plausible_encoder_step_is_no_fault(setup: tuple) -> None:
 
 
 # --- a stuck encoder while current flows -------------------------------------------------------
-@pytest.mark.parametrize("how", ["off", "ramp_down"])
-def test_a_stuck_encoder_while_the_current_would_move_the_joint_is_an_estop(
-    setup: tuple, how: str
-) -> None:
-    """The emulator's encoder sticks (its counter goes on) while the arm is held at 1 rad;
-    then the current leaves what holds the joint (the operator's ``mode off``, a SIGTERM's
-    ramp-down): the position stays frozen while a net torque beyond friction acts, so the
-    daemon trips ENCODER_STUCK after STUCK_S and the drive brakes. The control, the same run
-    with a healthy encoder, shows that the current really moves the joint and trips nothing."""
-    r = stuck_run(setup, 0, True, how)
+@pytest.mark.parametrize("push_nm", [40.0, -40.0])
+def test_a_stuck_encoder_while_the_motor_turns_is_an_estop(setup: tuple, push_nm: float) -> None:
+    """The emulator's encoder sticks (its counter goes on, its velocity decays to 0) while the
+    arm is held at 1 rad; then a hand shoves the joint past the ~2.1 rad/s where its bridge
+    saturates: the measured current misses the command with the position frozen, so the daemon
+    trips ENCODER_STUCK after STUCK_S and the drive brakes. The control, the same shove with a
+    healthy encoder, reaches the same speed and trips nothing (its encoder is not frozen)."""
+    r = stuck_run(setup, 0, True, push_nm)
     assert r["trip"] == "ENCODER_STUCK", r
-    stuck_cycles = round(STUCK_S * 1000)
-    assert r["from_band"] == stuck_cycles - 1, r  # the 20th cycle outside the band
+    assert r["from_band"] == round(STUCK_S * 1000) - 1, r  # the 20th cycle outside the band
     assert r["braked"], r
-    healthy = stuck_run(setup, 0, False, how)
+    healthy = stuck_run(setup, 0, False, push_nm)
     assert healthy["trip"] == "none", healthy
-    assert healthy["moved_mrad"] > 5.0, healthy  # the same current moved a sound joint
+    assert healthy["peak_qd"] >= r["qd_at_trip"], (r, healthy)  # as fast as the stuck one
     assert r["moved_mrad"] < healthy["moved_mrad"], (r, healthy)
 
 
-def test_a_frozen_joint_held_at_rest_is_no_stuck_encoder(setup: tuple) -> None:
-    """A joint at rest sends the same position frame after frame: with the current at what
-    holds it (gravity mode, 2 s, stuck encoder or not) that is no fault, and the trip detail
-    of the faulty case names the joint, the frozen reading and the current."""
+def test_a_frozen_joint_at_rest_or_held_by_a_hand_is_no_stuck_encoder(setup: tuple) -> None:
+    """A joint at rest sends the same position frame after frame; with the encoder stuck and
+    the current at what holds it (gravity mode, 2 s) that is no fault, nor is ``mode off``
+    while a hand holds the arm still (the current misses nothing: 0 A commanded, 0 A
+    measured), nor a slow shove; the same shove fast enough to saturate the bridge is."""
     with _running(setup) as sim:
         sim.emulator.stick_encoder(1)
         sim.run(2.0)
         assert sim.loop.table.joints[1].frozen > 2000
         assert sim.loop.safety.latched is None
-        sim.loop.set_mode(Mode.OFF)
-        sim.run(0.1)
+    assert off_fall(setup).result.loop.safety.trips == []  # a hand holds the arm in off mode
+    assert stuck_run(setup, 0, True, 12.0)["trip"] == "none"
+    with _running(setup) as sim:
+        sim.emulator.stick_encoder(1)
+        sim.emulator.set_hand(1, HandScript([Push(0.0, 0.25, 40.0)]))
+        sim.run(0.5)
         trip = sim.loop.safety.latched
     assert trip is not None and trip.reason is EStopReason.ENCODER_STUCK
-    assert "joint 1: the encoder read q = 0.99" in trip.detail and "holds it at rest" in trip.detail
+    assert "joint 1: the encoder read q = 0.99" in trip.detail and "commanded" in trip.detail
 
 
 # --- 1. model and config validation at load --------------------------------------------------

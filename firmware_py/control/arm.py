@@ -32,7 +32,7 @@ import numpy as np
 
 from firmware_py.control.feedback import JointFeedback
 from firmware_py.control.shaping import FrictionShaping
-from firmware_py.control.source import AtRest, CompensationController
+from firmware_py.control.source import CompensationController
 from firmware_py.model import Group, JointModel, Mode, friction_scale
 from firmware_py.model.arm import ArmDynamics
 from firmware_py.protocol import DriveState, EStopReason
@@ -266,8 +266,6 @@ class ArmController:
         self._stop_gain = np.zeros(n)  # A per rad/s while stopping
         self._said: list[str] = []
         self.last_gravity_A = np.zeros(n)
-        self._rest_key: object = None
-        self._rest: dict[int, AtRest] = {}
 
     # --- operator actions -----------------------------------------------------------------
     def set_mode(self, mode: Mode | str, xi: float | None = None) -> None:
@@ -353,24 +351,6 @@ class ArmController:
             self._stop_gain = inertia / c.stop_tau_s / self.ktn
             self._stop_until = t + c.stop_s
             self._said.append(ev.text())
-
-    def holding(self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]) -> dict[int, AtRest]:
-        """``AtRest`` of ``nodes``: the chain's g(q) (with the announced payload) over Kt·N
-        plus each joint's static terms, and its model's standstill friction (cached on q)."""
-        js = [fb.get(node) for node in self.nodes]
-        if any(j is None or not j.seen for j in js):
-            return {}
-        q = tuple(j.q for j in js)  # type: ignore[union-attr]
-        key = (q, self.payload_kg, self.payload_com)
-        if self._rest_key != key:
-            ig = self.dyn.gravity(np.asarray(q)) / self.ktn
-            temps = [j.temp if math.isfinite(j.temp) else 25.0 for j in js]  # type: ignore[union-attr]
-            self._rest = {}
-            for k, node in enumerate(self.nodes):
-                static, stick = self.friction.models[node].at_rest(q[k], temps[k])
-                self._rest[node] = AtRest(float(ig[k]) + static, stick)
-            self._rest_key = key
-        return {n: self._rest[n] for n in nodes if n in self._rest}
 
     def finished(self, t: float) -> bool:
         return False

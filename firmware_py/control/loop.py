@@ -20,7 +20,7 @@ from firmware_py.control.feedback import FeedbackTable
 from firmware_py.control.rawcan import RawCanPath, raw_socket
 from firmware_py.control.safety import Safety, Trip
 from firmware_py.control.setpoint_pack import GroupPacker, SetpointPacker
-from firmware_py.control.source import CommandSource, HoldingSource
+from firmware_py.control.source import CommandSource
 from firmware_py.control.stats import Histogram
 from firmware_py.model import Mode
 from firmware_py.protocol import (
@@ -119,8 +119,6 @@ class ControlLoop:
         self._source_messages: Callable[[], list[str]] | None = getattr(
             source, "take_messages", None
         )
-        # a source whose model says what holds a joint at rest gets the stuck-encoder check
-        self._holding = source.holding if isinstance(source, HoldingSource) else None
 
     # --- the cycle ------------------------------------------------------------------------
     def cycle(self, now: float) -> None:
@@ -253,7 +251,7 @@ class ControlLoop:
                 self._on_trip(self.safety.latched)  # type: ignore[arg-type]
             self._send_disabled()
             return
-        if self._holding is not None and self._stuck_check():
+        if self._ramp_start is None and self._stuck_check():
             self._send_disabled()
             return
         scale = 1.0
@@ -272,15 +270,15 @@ class ControlLoop:
         self._flush_setpoints(SetpointMode.CURRENT)
 
     def _stuck_check(self) -> bool:
-        """The stuck-encoder check (a source with a model only); True when it tripped now."""
+        """The stuck-encoder check on the current sent last cycle (what the drive's latest
+        measurement answers); True when it tripped now."""
         joints = self.table.joints
-        frozen = [
-            n
+        sent = {
+            n: self.last_cmd[n]
             for n in self.nodes
             if joints[n].frozen and joints[n].drive_state is DriveState.ENABLED
-        ]
-        rest = self._holding(joints, frozen) if frozen else {}  # type: ignore[misc]
-        trip = self.safety.check_stuck(self.cycle_index, joints, rest)
+        }
+        trip = self.safety.check_stuck(self.cycle_index, joints, sent)
         if trip is not None:
             self._on_trip(trip)
         return trip is not None

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 from firmware_py.control.config import JointLimits, RobotConfig
 from firmware_py.control.feedback import NEVER, JointFeedback
-from firmware_py.control.source import AtRest
 from firmware_py.protocol import DriveState, EStopReason
 
 ACTIVE = (DriveState.DISABLED, DriveState.ENABLED)  # states a setpoint can drive
@@ -27,14 +26,13 @@ JUMP_MARGIN_RAD_S = 2.0
 # model or source: a fault (COMMAND_INVALID), as a non-finite command is; never a silent 0 A.
 COMMAND_FAULT_FACTOR = 2.0
 PASSIVE = (DriveState.TIMEOUT, DriveState.ESTOP, DriveState.FAULT)  # latched in the drive
-# A stuck encoder: the position stays bit for bit the same while the measured current differs
-# from what holds the joint at rest there (the model's gravity and static current) by more than
-# its static friction can hold (STUCK_FRICTION_FACTOR × the model's standstill friction, for a
-# breakaway above the fitted Coulomb level) plus STUCK_MARGIN × the current limit (the Hall
-# sensor's offset and gain error, the model's gravity error). Such a net torque accelerates
-# any free joint; held for STUCK_S it would have moved the joint by far more than one count.
-STUCK_FRICTION_FACTOR = 1.5
-STUCK_MARGIN = 0.05
+# A stuck encoder: the position stays bit for bit the same while the measured current misses
+# the commanded one by more than STUCK_MARGIN × the current limit plus one slew step. A healthy
+# current loop delivers its command at a standstill whatever holds the joint (a hand, an
+# obstacle, friction: u = R·i needs a few volts); it misses it only when the bridge saturates,
+# i.e. when back-EMF says the motor turns fast (or the loop itself is broken). For STUCK_S in a
+# row, with the position frozen: the encoder does not show a motion the motor makes.
+STUCK_MARGIN = 0.1
 STUCK_S = 0.02
 
 
@@ -196,25 +194,27 @@ class Safety:
                 return False
         return True
 
-    def stuck_band(self, node: int, rest: AtRest) -> float:
-        """The most the measured current may differ from ``rest.current`` at a standstill [A]."""
-        return STUCK_FRICTION_FACTOR * rest.friction + STUCK_MARGIN * self.limits[node].current
+    def stuck_band(self, node: int) -> float:
+        """How far the measured current may miss the command at a standstill [A]: Hall offset,
+        gain error and noise (STUCK_MARGIN × the limit) and a command still slewing."""
+        lim = self.limits[node]
+        return STUCK_MARGIN * lim.current + lim.slew_A_per_s * self._dt
 
     def check_stuck(
-        self, cycle: int, fb: Mapping[int, JointFeedback], rest: Mapping[int, AtRest]
+        self, cycle: int, fb: Mapping[int, JointFeedback], sent: Mapping[int, float]
     ) -> Trip | None:
-        """Each cycle while running: ``rest`` has the joints whose encoder is frozen (and
-        drive enabled); a frozen joint whose measured current stays outside its band for
-        ``stuck_cycles`` cycles is an e-stop ENCODER_STUCK (or a blocked joint: as bad)."""
+        """Each cycle while running: ``sent`` has the current last commanded to each joint
+        whose encoder is frozen and drive enabled; a frozen joint whose measured current misses
+        it beyond its band for ``stuck_cycles`` cycles is an e-stop ENCODER_STUCK."""
         before = self.latched
         for node in self.limits:
-            r = rest.get(node)
             j = fb[node]
-            if r is None or j.frozen == 0:
+            i_cmd = sent.get(node)
+            if i_cmd is None or j.frozen == 0:
                 self.stuck[node] = 0
                 continue
-            off = j.current - r.current
-            band = self.stuck_band(node, r)
+            off = j.current - i_cmd
+            band = self.stuck_band(node)
             if not abs(off) > band:  # (a NaN current counts as no evidence)
                 self.stuck[node] = 0
                 continue
@@ -224,9 +224,10 @@ class Safety:
                     cycle,
                     EStopReason.ENCODER_STUCK,
                     f"joint {node}: the encoder read q = {j.q:.6f} rad for {j.frozen} frames "
-                    f"while {j.current:.3f} A flowed, {off:+.3f} A from the {r.current:.3f} A "
-                    f"that holds it at rest, more than friction holds ({band:.3f} A) for "
-                    f"{self.stuck[node]} cycles: the encoder is stuck or the joint blocked",
+                    f"while the drive measured {j.current:.3f} A against {i_cmd:.3f} A "
+                    f"commanded ({off:+.3f} A, beyond {band:.3f} A) for {self.stuck[node]} "
+                    "cycles: at a standstill a drive delivers its command, so the motor turns "
+                    "and the encoder does not show it",
                 )
         return self.latched if self.latched is not before else None
 

@@ -5,8 +5,7 @@ experiments (PI loops, constant-torque steps) plug into the same daemon."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
 from typing import Protocol, runtime_checkable
 
 from firmware_py.control.feedback import NEVER, JointFeedback
@@ -28,25 +27,6 @@ class CommandSource(Protocol):
     def finished(self, t: float) -> bool: ...
 
 
-@dataclass(frozen=True, slots=True)
-class AtRest:
-    """What holds a joint at rest where its encoder says it is: the current [A] and the most
-    its static friction can hold against [A], both from the model."""
-
-    current: float
-    friction: float
-
-
-@runtime_checkable
-class HoldingSource(Protocol):
-    """A source whose model says what holds each joint at rest: the loop's stuck-encoder
-    check compares the measured current with it while a joint's position is frozen."""
-
-    def holding(
-        self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]
-    ) -> dict[int, AtRest]: ...
-
-
 class CompensationController:
     """I_cmd = I_g(q) + ξ·w(q̇)·I_f(q, q̇, T) + I_bemf(q̇) per joint (seed 000 eq. 21, seed 001
     eq. 16). The model is the physical law (sign(q̇)); w(q̇) is the anti-chatter shaping of the
@@ -66,7 +46,6 @@ class CompensationController:
         self.shaping.validate()
         self._shape = {n: ShapingState(self.shaping, rate_hz) for n in self.models}
         self.refresh()
-        self._rest_cache: dict[int, tuple[tuple[float, int], AtRest]] = {}
         self.mode = Mode.OFF
         self.xi = 1.0
         self._scale_for: tuple[Mode, float, float] = (Mode.OFF, 1.0, 0.0)
@@ -82,7 +61,6 @@ class CompensationController:
     def refresh(self) -> None:
         """Compile every joint's model into one function (issue 11); call it again after
         changing a model's terms or coefficients in place."""
-        self._rest_cache = {}
         self._compiled = compile_models(self.models)
         self._nodes = self._compiled.nodes
         self._shapers = [self._shape[n] for n in self._nodes]
@@ -133,24 +111,6 @@ class CompensationController:
         if unseen:
             for node in unseen:
                 out[node] = 0.0
-        return out
-
-    def holding(self, fb: Mapping[int, JointFeedback], nodes: Sequence[int]) -> dict[int, AtRest]:
-        """``AtRest`` of each of ``nodes`` at its measured q and temperature (cached: a joint at
-        rest asks with the same q cycle after cycle)."""
-        out: dict[int, AtRest] = {}
-        cache = self._rest_cache
-        for node in nodes:
-            m = self.models.get(node)
-            j = fb.get(node)
-            if m is None or j is None:
-                continue
-            temp = j.temp if math.isfinite(j.temp) else 25.0
-            key = (j.q, round(temp))
-            hit = cache.get(node)
-            if hit is None or hit[0] != key:
-                hit = cache[node] = (key, AtRest(*m.at_rest(j.q, float(key[1]))))
-            out[node] = hit[1]
         return out
 
     def finished(self, t: float) -> bool:

@@ -15,8 +15,6 @@ import numpy as np
 
 from firmware_py.model.terms import Group, Term, make_term, term_from_dict
 
-CRAWL_RAD_S = 1e-3  # a velocity at which friction has its standstill level, not yet viscous
-
 
 class Mode(StrEnum):
     OFF = "off"  # no current at all
@@ -139,17 +137,6 @@ class JointModel:
             for t in electrical:
                 total += t.value(q, qd, temp, ig)
         return total
-
-    def at_rest(self, q: float, temp: float) -> tuple[float, float]:
-        """What holds the joint at rest at ``q``: the gravity and static current [A], and the
-        most the model's friction can hold against at a standstill [A] (the larger friction
-        current either way at a crawl of CRAWL_RAD_S: Coulomb, Stribeck's breakaway)."""
-        hold = self.command(q, 0.0, temp, Mode.GRAVITY)
-        stick = 0.0
-        for v in (CRAWL_RAD_S, -CRAWL_RAD_S):
-            f = self.command(q, v, temp, Mode.ZFZG) - self.command(q, v, temp, Mode.GRAVITY)
-            stick = max(stick, abs(f))
-        return hold, stick
 
     # --- serialisation ------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

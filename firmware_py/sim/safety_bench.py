@@ -36,7 +36,7 @@ from firmware_py.control import CompensationController, FrameRecorder, JointLimi
 from firmware_py.control.feedback import JointFeedback
 from firmware_py.control.loop import ControlLoop
 from firmware_py.control.runner import Runner, RunOptions
-from firmware_py.emulator import HandScript, SpringDrag
+from firmware_py.emulator import HandScript, Push, SpringDrag
 from firmware_py.model import Mode
 from firmware_py.protocol import DriveState, FrameKind, default_codec
 from firmware_py.sim.experiments import DRAG_DAMPING, DRAG_STIFFNESS, acceptance_setup
@@ -183,78 +183,85 @@ def reactions(runs: int) -> dict[str, Any]:
     return out
 
 
-def stuck_run(setup: tuple, lead: int, stuck: bool = True, how: str = "off") -> dict[str, Any]:
-    """One run: the arm held at 1 rad, the encoder sticks (``stuck``) ``lead`` cycles in, 50 ms
-    later the current leaves the holding current (``how``: the operator's ``mode off``, or
-    the ramp-down of a SIGTERM). Counts the cycles from that change, and from the first cycle
-    the measured current left the standstill band with the position frozen, to the trip."""
+PUSH_NM = 40.0  # a hard shove: the joint passes the ~2.1 rad/s where its bridge saturates
+PUSH_S = 0.25
+
+
+def stuck_run(
+    setup: tuple, lead: int, stuck: bool = True, push_nm: float = PUSH_NM
+) -> dict[str, Any]:
+    """One run: the arm held at 1 rad in gravity mode, the encoder sticks (``stuck``) ``lead``
+    cycles in, 50 ms later a hand shoves the joint (``push_nm`` for PUSH_S). Counts the cycles
+    from the shove, and from the first cycle the measured current missed the command beyond
+    the band with the position frozen, to the trip; how far and how fast the joint moved."""
     with _sim(setup) as sim:
         sim.run(lead / 1000.0)
-        q0 = sim.emulator.joint(1).q
+        joint = sim.emulator.joint(1)
+        q0 = joint.q
         if stuck:
             sim.emulator.stick_encoder(1)
         sim.run(0.05)
-        change = sim.loop.cycle_index
-        if how == "off":
-            sim.loop.set_mode(Mode.OFF)
-        else:
-            sim.loop.ramp_down()
-        left: list[int] = []
-        src = sim.loop.source
-        safety = sim.loop.safety
+        shove = sim.loop.cycle_index
+        sim.emulator.set_hand(1, HandScript([Push(0.0, PUSH_S, push_nm)]))
+        first: list[int] = []
+        peak = [0.0]
 
         def watch(k: int, t: float, loop: ControlLoop, emu: Any) -> bool:
-            j = loop.table.joints[1]
-            if not left and j.frozen:
-                r = src.holding(loop.table.joints, [1])[1]
-                if abs(j.current - r.current) > safety.stuck_band(1, r):
-                    left.append(loop.cycle_index)
+            peak[0] = max(peak[0], abs(emu.joint(1).qd))
+            if not first and loop.safety.stuck[1] == 1:
+                first.append(loop.cycle_index)
             return loop.safety.latched is not None
 
         sim.run(1.0, on_cycle=watch)
-        trip = safety.latched
+        trip = sim.loop.safety.latched
+        qd_trip = abs(joint.qd)
         sim.run(0.005)  # the e-stop reaches the drive
         return {
             "trip": trip.reason.name if trip else "none",
-            "from_change": (trip.cycle - change) if trip else math.nan,
-            "from_band": (trip.cycle - left[0]) if trip and left else math.nan,
-            "moved_mrad": abs(sim.emulator.joint(1).q - q0) * 1000.0,
-            "braked": sim.emulator.joint(1).brake_engaged,
+            "from_shove": (trip.cycle - shove) if trip else math.nan,
+            "from_band": (trip.cycle - first[0]) if trip and first else math.nan,
+            "moved_mrad": abs(joint.q - q0) * 1000.0,
+            "qd_at_trip": qd_trip if trip else math.nan,
+            "peak_qd": peak[0],
+            "braked": joint.brake_engaged,
         }
 
 
 def stuck_encoder(runs: int) -> dict[str, Any]:
-    """The stuck encoder: reactions over ``runs`` lock-step runs (the change moved by a cycle a
-    run), the same runs without the fault (the joint moves: no trip), and the case the check
-    cannot see (a hand moves the joint while the current stays at what holds the stuck q)."""
+    """The stuck encoder: reactions over ``runs`` lock-step runs (the onset moved by a cycle a
+    run), the same runs with a healthy encoder (no trip), a slow shove that stays below the
+    bridge's saturation, and the cases the check cannot see: a hand dragging the joint slowly
+    while the encoder is stuck, and ``mode off`` (the current then never depends on q)."""
     setup = acceptance_setup()
     out: dict[str, Any] = {}
-    for how in ("off", "ramp_down"):
-        rs = [stuck_run(setup, r % 10, True, how) for r in range(runs)]
-        ok = [r for r in rs if r["trip"] == "ENCODER_STUCK"]
-        out[f"stuck_encoder_{how}"] = {
-            "runs": runs,
-            "outcomes": dict(Counter(r["trip"] for r in rs)),
-            "cycles_from_change": _stats([r["from_change"] for r in ok]) if ok else {},
-            "cycles_from_band": _stats([r["from_band"] for r in ok]) if ok else {},
-            "moved_mrad": _stats([r["moved_mrad"] for r in rs]),
-            "braked": sum(r["braked"] for r in rs),
-        }
-        ctl = [stuck_run(setup, r % 10, False, how) for r in range(max(10, runs // 5))]
-        out[f"healthy_encoder_{how}"] = {
-            "runs": len(ctl),
-            "outcomes": dict(Counter(r["trip"] for r in ctl)),
-            "moved_mrad": _stats([r["moved_mrad"] for r in ctl]),
-        }
+    rs = [stuck_run(setup, r % 10) for r in range(runs)]
+    ok = [r for r in rs if r["trip"] == "ENCODER_STUCK"]
+    out["stuck_encoder_shove"] = {
+        "runs": runs,
+        "push_Nm": PUSH_NM,
+        "outcomes": dict(Counter(r["trip"] for r in rs)),
+        "cycles_from_shove": _stats([r["from_shove"] for r in ok]) if ok else {},
+        "cycles_from_band": _stats([r["from_band"] for r in ok]) if ok else {},
+        "qd_at_trip": _stats([r["qd_at_trip"] for r in ok]) if ok else {},
+        "moved_mrad": _stats([r["moved_mrad"] for r in rs]),
+        "braked": sum(r["braked"] for r in rs),
+    }
+    ctl = [stuck_run(setup, r % 10, stuck=False) for r in range(max(10, runs // 5))]
+    out["healthy_encoder_shove"] = {
+        "runs": len(ctl),
+        "outcomes": dict(Counter(r["trip"] for r in ctl)),
+        "peak_qd": _stats([r["peak_qd"] for r in ctl]),
+    }
+    slow = stuck_run(setup, 0, push_nm=12.0)
+    out["stuck_encoder_slow_shove"] = {k: slow[k] for k in ("trip", "peak_qd", "moved_mrad")}
     # unseen: a hand drags the joint 0.3 rad with the encoder stuck and lets go
-    sc, model = setup
     hand = HandScript([SpringDrag(0.25, 0.75, 1.0, 0.7, DRAG_STIFFNESS, DRAG_DAMPING, 1.0)])
     with _sim(setup) as sim:
         sim.emulator.stick_encoder(1)
         sim.emulator.set_hand(1, hand)
         sim.run(2.0)
         trip = sim.loop.safety.latched
-        out["stuck_encoder_hand_moves_joint"] = {
+        out["stuck_encoder_hand_drags_joint"] = {
             "trip": trip.reason.name if trip else "none",
             "true_q_end": sim.emulator.joint(1).q,
             "encoder_q": sim.loop.table.joints[1].q,
