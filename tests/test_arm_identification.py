@@ -234,6 +234,29 @@ def test_arm_gravity_fits_csv_files_and_refuses_bad_input(
     assert "6 angles" in capsys.readouterr().err
 
 
+def test_payload_fit_with_known_links(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The links as the shipped URDF says, 1.937 kg at an offset centre: fitted back."""
+    from firmware_py.data import write_csv
+
+    dyn = PinocchioDynamics("jitri5")
+    com = (0.01, -0.02, 0.04)
+    dyn.set_payload(1.937, com)
+    files = []
+    for k in range(1, 6):
+        f = tmp_path / f"run{k}.csv"
+        write_csv(f, _synthetic_run(dyn, k, POSE_A, seed=20 + k))
+        files.append(str(f))
+    args = ["identify", "arm-gravity", "--config", "jitri5", "--data", *files]
+    assert main([*args, "--fit-payload", "--out", str(tmp_path / "p")]) == 0
+    import json
+
+    fit = json.loads((tmp_path / "p" / "arm_gravity.json").read_text())["payload_fit"]
+    assert abs(fit["mass_kg"] - 1.937) < 0.03
+    assert np.abs(np.array(fit["com_m"]) - com).max() < 0.005
+    assert "firmware-py payload" in capsys.readouterr().out
+    assert not (tmp_path / "p" / "jitri5_identified.urdf").exists()  # the links stay
+
+
 # --- lock-step on the emulated arm ----------------------------------------------------------
 @pytest.mark.slow
 def test_one_joint_runs_while_the_others_are_held(tmp_path: Path) -> None:

@@ -175,3 +175,16 @@ def test_arm_scenarios_refuse_what_they_cannot_simulate(tmp_path: Path) -> None:
     bad.write_text(text.replace('urdf = "../../robots/jitri5.urdf"', f'urdf = "{arm.urdf}"'))
     with pytest.raises(ValueError, match="huge"):
         load_arm(bad)
+
+
+def test_hall_noise_in_blocks_is_the_joints_own_stream() -> None:
+    """The noise drawn in blocks is, number for number, what one draw per chunk gave."""
+    from firmware_py.emulator.arm import NOISE_BLOCK, ArmPhysics
+
+    ph = ArmPhysics(load_arm("jitri5"), 10000.0, seed=3)
+    sizes = [10, 7, 1, NOISE_BLOCK, 10, 3 * NOISE_BLOCK + 5, 10]
+    got = np.concatenate([ph._standard_normal(2, n) for n in sizes])
+    ref = np.random.default_rng(3 * 1000 + 2 + 1).standard_normal(sum(sizes))
+    assert np.array_equal(got, ref)
+    other = ph._standard_normal(4, 10)  # another joint: its own stream, from its start
+    assert np.array_equal(other, np.random.default_rng(3 * 1000 + 4 + 1).standard_normal(10))

@@ -35,6 +35,7 @@ Examples:
   firmware-py identify excite --sim --arm jitri5 --config jitri5 --joint 3 --hold 0 30 30 20 30 0
   firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --seconds 10 --out runs/g
   firmware-py identify arm-gravity --config jitri5 --data runs/g/excite-*.csv --out runs/g2
+  firmware-py identify arm-gravity --config jitri5 --data runs/p/excite-*.csv --fit-payload
 """
 
 from __future__ import annotations
@@ -95,6 +96,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     arm.add_argument("--data", nargs="+", type=Path, metavar="CSV", help="arm-gravity: fit these")
     arm.add_argument("--urdf-out", type=Path, help="arm-gravity: the identified URDF's path")
+    arm.add_argument(
+        "--fit-payload",
+        action="store_true",
+        help="arm-gravity: the links are as the URDF says (identified before); fit the payload",
+    )
     src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
     src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
     add_bus_arguments(src, what="of a live bus")

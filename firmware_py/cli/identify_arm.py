@@ -127,6 +127,28 @@ def _session(args, cfg, arm, holds, options) -> int:  # noqa: ANN001
     return _fit_and_write(args, cfg, samples)
 
 
+def _payload(args, a, fit, base) -> int:  # noqa: ANN001
+    """--fit-payload: the links as the URDF says, the payload from β."""
+    from firmware_py.identification.arm_gravity import fit_payload
+
+    p = fit_payload(fit.beta, base)
+    com = " ".join(f"{x:.4f}" for x in p.com_m)
+    print(
+        f"payload: {p.mass_kg:.4f} kg at [{com}] m in the tool frame (the links as {a.urdf} "
+        f"says; {p.residual:.2g} kg·m of β unexplained)\nannounce it: firmware-py payload "
+        f"{p.mass_kg:.4f} --com {com}"
+    )
+    doc = {
+        **fit.as_json(),
+        "payload_fit": {"mass_kg": p.mass_kg, "com_m": list(p.com_m), "residual": p.residual},
+        "source_urdf": str(a.urdf),
+    }
+    (args.out / "arm_gravity.json").write_text(json.dumps(doc, indent=2) + "\n")
+    if args.json and (written := write_json(args.json, doc)) is not None:
+        print(f"json: {written}")
+    return 0
+
+
 def _fit_and_write(args, cfg, samples) -> int:  # noqa: ANN001
     from firmware_py.identification.arm_gravity import (
         fit_gravity,
@@ -148,6 +170,8 @@ def _fit_and_write(args, cfg, samples) -> int:  # noqa: ANN001
     if args.out is None:
         args.out = default_out_dir("identify-arm-gravity")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.fit_payload:
+        return _payload(args, a, fit, base)
     pi = link_parameters(fit.beta, base, a.payload_kg, a.payload_com_m)
     out = args.urdf_out or args.out / f"{Path(str(a.urdf)).stem}_identified.urdf"
     note = (

@@ -269,3 +269,37 @@ def format_fit(fit: GravityFit, reference: np.ndarray | None = None) -> str:
     rms = ", ".join(f"joint {k + 1} {v * 1e3:.1f} mA" for k, v in fit.rms_A.items())
     lines.append(f"residual RMS: {rms}; {fit.samples} samples; condition {fit.condition:.2g}")
     return "\n".join(lines)
+
+
+@dataclass
+class PayloadFit:
+    """A payload seen by the gravity fit, the links taken as the URDF says."""
+
+    mass_kg: float
+    com_m: tuple[float, float, float]  # in the tool frame, as `firmware-py payload --com`
+    residual: float  # |β − β(links + payload)| left [kg·m]: large when the links are wrong
+
+
+def fit_payload(beta: np.ndarray, base: BaseGravity) -> PayloadFit:
+    """The point payload (mass, centre of mass) whose base parameters, added to the URDF's
+    links, come closest to ``beta``. Why it is identifiable when the links are known: the
+    payload's mass enters β through the masses folded into the first moments of the links
+    before the tool (mz.link2 + 0.42·m.link6 + …), its first moment through the tip's own."""
+    reg = base.regressor
+    n = reg.n
+    cols = range(4 * (n - 1), 4 * n)  # mx, my, mz, m of the last body
+    A = np.column_stack([base.of_standard(np.eye(4 * n)[c]) for c in cols])
+    target = np.asarray(beta, float) - base.of_standard(reg.standard())
+    if np.linalg.matrix_rank(A, tol=1e-9 * np.abs(A).max()) < 4:
+        raise ValueError(
+            "this arm's gravity cannot tell the payload's mass from its centre of mass"
+        )
+    x, *_ = np.linalg.lstsq(A, target, rcond=None)
+    m = float(x[3])
+    if not m > 1e-6:
+        raise ValueError(f"the data shows no payload (fitted mass {m:.3g} kg)")
+    chain = reg.chain
+    c_body = x[:3] / m  # in the last body's frame
+    com = chain.tip_R.T @ (c_body - chain.tip_p)
+    resid = float(np.linalg.norm(A @ x - target))
+    return PayloadFit(m, (float(com[0]), float(com[1]), float(com[2])), resid)
