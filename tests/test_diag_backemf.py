@@ -30,6 +30,9 @@ RANGE = Range(-1.2, 1.2)
 BASE = ["offset", "gravity", "coulomb", "viscous", "inertia"]  # an excite: inertia is in
 
 
+LOW_BUS = pytest.mark.xdist_group("backemf-12V")  # one worker runs the 12 V experiment once
+
+
 def _scenario(bus_V: float) -> Scenario:
     return load_scenario("teo_shoulder").replace_joint(hall_noise_A=0.03, bus_voltage_V=bus_V)
 
@@ -50,6 +53,7 @@ def data() -> Callable[[float], tuple[Samples, Scenario]]:
     return get
 
 
+@LOW_BUS
 def test_voltage_knee_found_at_a_low_bus(data: Callable[[float], tuple[Samples, Scenario]]) -> None:
     s, sc = data(12.0)
     j = sc.joint
@@ -77,6 +81,7 @@ def test_no_saturation_at_the_normal_bus(data: Callable[[float], tuple[Samples, 
     assert "no voltage saturation" in d.skipped["backemf"], d.skipped
 
 
+@LOW_BUS
 def test_no_i_cmd_no_backemf(data: Callable[[float], tuple[Samples, Scenario]]) -> None:
     s, _ = data(12.0)
     cols = {k: s[k] for k in s.columns if k != "i_cmd"}

@@ -1,9 +1,14 @@
 """Diagnosis on hand-made data with one hidden effect in its own physical form (not the model's
 term), plus a negative control and coloured noise: the statistics must name the effect, and
-must not "find" one in noise."""
+must not "find" one in noise.
+
+A dataset's first diagnosis is computed once per worker (``_diagnosed``) and shared by the
+tests that ask different questions of it; those tests are one xdist group, so they run on the
+same worker (``--dist loadgroup``, the project's default) and it is computed once in all."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -11,6 +16,7 @@ import pytest
 
 from firmware_py.data.samples import Samples
 from firmware_py.diagnosis.diagnose import analysis_selection, diagnose
+from firmware_py.diagnosis.result import Diagnosis
 from firmware_py.estimation.fit import fit
 from firmware_py.estimation.gate import MIN_HELDOUT_GAIN
 from firmware_py.model.model import JointModel
@@ -78,12 +84,26 @@ def make(hidden: str | None, noise: float = 0.01, seed: int = 1, ar: float = 0.0
 
 
 HIDDEN = ["stribeck", "load_friction", "cogging", "temperature", "inertia", "viscous_nonlinear"]
+SHARED = ("stribeck", "cogging", "inertia", "viscous_nonlinear")  # asked about twice
 
 
-@pytest.mark.parametrize("hidden", HIDDEN)
+def _group(hidden: str) -> pytest.MarkDecorator:
+    """The xdist group of the tests that read ``_diagnosed(hidden)``."""
+    return pytest.mark.xdist_group(f"synthetic-{hidden}")
+
+
+@functools.cache
+def _diagnosed(hidden: str) -> Diagnosis:
+    """``diagnose(make(hidden), BASE)``, once per worker; the tests only read it."""
+    return diagnose(make(hidden), BASE)
+
+
+@pytest.mark.parametrize(
+    "hidden", [pytest.param(h, marks=_group(h)) if h in SHARED else h for h in HIDDEN]
+)
 def test_hidden_effect_is_named_and_adding_it_reaches_the_floor(hidden: str) -> None:
     s = make(hidden)
-    d = diagnose(s, BASE)
+    d = _diagnosed(hidden)
     assert d.verdict == hidden, d.summary()
     top = d.candidates[0]
     assert top.significant and top.heldout_gain >= MIN_HELDOUT_GAIN
@@ -117,27 +137,31 @@ def test_noise_floor_tracks_the_sensor_noise() -> None:
         assert d.noise_floor == pytest.approx(sigma, rel=0.25)
 
 
+@_group("viscous_nonlinear")
 def test_where_names_high_speed_for_nonlinear_viscous() -> None:
-    d = diagnose(make("viscous_nonlinear"), BASE)
+    d = _diagnosed("viscous_nonlinear")
     worst = d.where[0]
     assert worst.axis == "|qd|" and worst.lo >= 0.3, [w.sentence() for w in d.where[:3]]
     assert worst.rms > 2 * worst.rms_elsewhere
 
 
+@_group("stribeck")
 def test_stribeck_vs_is_found_near_the_truth() -> None:
-    d = diagnose(make("stribeck"), BASE)
+    d = _diagnosed("stribeck")
     vs = d.candidates[0].params["vs_rad_s"]
     assert 0.02 < vs < 0.08
 
 
+@_group("cogging")
 def test_cogging_period_in_cycles_per_revolution() -> None:
-    d = diagnose(make("cogging"), BASE)
+    d = _diagnosed("cogging")
     c = d.candidates[0].params["cycles_per_rev"]
     assert c == pytest.approx(300.0, rel=0.002)
 
 
+@_group("inertia")
 def test_json_shape_and_units() -> None:
-    d = diagnose(make("inertia"), BASE)
+    d = _diagnosed("inertia")
     j = d.as_json()
     assert j["joint"] == 3 and j["samples"] == d.samples
     assert set(j["base"]) >= {"terms", "rms", "heldout_rms", "fit_percent"}

@@ -27,6 +27,10 @@ from firmware_py.sim import LockStep
 DEG = math.pi / 180
 
 
+# the tests that read the one angle-sweep run share a worker (--dist loadgroup): it runs once
+ANGLE_SWEEP = pytest.mark.xdist_group("ident-cli-angle-sweep")
+
+
 @pytest.fixture(scope="module")
 def angle_sweep_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     out = tmp_path_factory.mktemp("angle")
@@ -40,6 +44,7 @@ def angle_sweep_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
 
 
 @pytest.mark.slow
+@ANGLE_SWEEP
 def test_identify_writes_capture_csv_json_plot_and_table_1(angle_sweep_run) -> None:
     out, rc, printed = angle_sweep_run
     assert rc == 0
@@ -72,6 +77,7 @@ def test_identify_writes_capture_csv_json_plot_and_table_1(angle_sweep_run) -> N
 
 
 @pytest.mark.slow
+@ANGLE_SWEEP
 def test_fit_writes_a_versioned_model_and_appends_history(angle_sweep_run, tmp_path) -> None:
     out, _, _ = angle_sweep_run
     model = tmp_path / "model.toml"
@@ -143,6 +149,7 @@ def test_experiment_refuses_to_resume_after_the_loop_paused() -> None:
 
 
 @pytest.mark.slow
+@ANGLE_SWEEP
 def test_the_csv_alone_reproduces_the_analysis(angle_sweep_run) -> None:
     """Phases carry everything the analysis needs: re-analysing the CSV gives the same fit."""
     out, _, _ = angle_sweep_run

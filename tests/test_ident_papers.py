@@ -24,6 +24,9 @@ DEG = math.pi / 180
 TEO_RANGE = Range(-10 * DEG, 120 * DEG)
 JITRI_RANGE = Range(-95 * DEG, 95 * DEG)
 EQ18 = np.array([0.1276, -0.248, 0.06986, 1.581])  # seed 000's p1..p4
+# the tests that read the teo_shoulder oscillate run (directly or through torque-steps) run on one
+# worker (--dist loadgroup), so the two lock-step experiments are run once, not once per worker
+TEO_RUNS = pytest.mark.xdist_group("ident-papers-teo")
 
 
 def _run(scenario, name, r, opt, *, start, gravity=None, velocity=3.0):
@@ -46,6 +49,7 @@ def teo_oscillate():
     return sc, res
 
 
+@TEO_RUNS
 def test_oscillate_recovers_ic_and_separates_friction_from_gravity(teo_oscillate):
     sc, res = teo_oscillate
     truth = sc.truth()
@@ -96,6 +100,7 @@ def teo_torque_steps(teo_oscillate):
     return sc, osc, res
 
 
+@TEO_RUNS
 def test_torque_steps_reproduce_seed001_eq20(teo_torque_steps):
     sc, _, res = teo_torque_steps
     truth = sc.truth()
@@ -117,6 +122,7 @@ def test_torque_steps_reproduce_seed001_eq20(teo_torque_steps):
     assert {s["taken"] for s in steps} >= {"stabilised", "did not move"}
 
 
+@TEO_RUNS
 def test_hand_guiding_acceptance_passes_with_the_identified_model(teo_torque_steps):
     """Issue 2's hold, glide and effort criteria, with the identified model instead of the
     true one (teo_shoulder: gravity, directional Coulomb, directional viscous). The true
