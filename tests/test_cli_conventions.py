@@ -317,3 +317,19 @@ def test_compare_writes_its_plot_into_runs_unless_told(
     )
     assert main(["compare", data, "--model", str(model), "--out", "here"]) == 0
     assert (tmp_path / "here" / "ladder.png").stat().st_size > 1000
+
+
+@pytest.mark.slow  # two diagnoses of the TX40 recording
+def test_diagnose_plot_writes_its_report_into_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """diagnose --plot: the report into runs/diagnose-<time>/; without --plot or --out, no
+    file at all."""
+    data = str(Path(__file__).parent / "data" / "staubli_tx40" / "tx40_axis1.csv")
+    monkeypatch.chdir(tmp_path)
+    argv = ["diagnose", data, "--terms", "offset,coulomb,viscous", "--blocks", "5"]
+    assert main(argv) == 0 and list(tmp_path.iterdir()) == []
+    assert main([*argv, "--plot"]) == 0
+    (index,) = (tmp_path / "runs").glob("diagnose-*/index.html")
+    assert f"report: {index.relative_to(tmp_path)}" in capsys.readouterr().out
+    assert (index.parent / "candidates.png").stat().st_size > 1000
