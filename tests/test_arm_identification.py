@@ -302,6 +302,9 @@ def test_one_joint_runs_while_the_others_are_held(tmp_path: Path) -> None:
             assert np.abs(j["q"][after] - hold[n - 1]).max() < math.radians(1.0)
 
 
+SESSION = pytest.mark.xdist_group("arm-gravity-session")  # one worker runs the session once
+
+
 def _deg(q: tuple[float, ...]) -> list[str]:
     return [f"{math.degrees(x):.6g}" for x in q]
 
@@ -337,6 +340,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 
 @pytest.mark.slow
+@SESSION
 def test_session_runs_joint_by_joint_with_the_others_held(session: dict) -> None:
     files = sorted(session["out"].glob("excite-j*.csv"))
     assert [f.name.split("-")[1] for f in files] == ["j2", "j3", "j4", "j5", "j6"]  # j1: vertical
@@ -354,6 +358,7 @@ def test_session_runs_joint_by_joint_with_the_others_held(session: dict) -> None
 
 
 @pytest.mark.slow
+@SESSION
 def test_session_recovers_the_true_base_parameters(session: dict) -> None:
     import json
 
@@ -366,6 +371,7 @@ def test_session_recovers_the_true_base_parameters(session: dict) -> None:
 
 
 @pytest.mark.slow
+@SESSION
 def test_held_gravity_drift_falls_with_the_identified_urdf(session: dict) -> None:
     from dataclasses import replace
 
@@ -379,6 +385,7 @@ def test_held_gravity_drift_falls_with_the_identified_urdf(session: dict) -> Non
 
 
 @pytest.mark.slow
+@SESSION
 def test_diagnosis_on_the_emulated_arm_names_gravity_then_ends_near_noise(session: dict) -> None:
     (a,) = session["out"].glob("excite-j5-*.csv")
     (b,) = (session["out"] / "b").glob("excite-j5-*.csv")
