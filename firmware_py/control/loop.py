@@ -52,6 +52,19 @@ class Phase(enum.StrEnum):
     DONE = "done"  # ramped down and disabled
 
 
+# the members as module constants: an Enum member looked up on its class costs ~0.3 µs in
+# Python 3.11, and the cycle asks about a dozen times
+_WAITING, _RUNNING, _ESTOP, _RAMPING, _DONE = (
+    Phase.WAITING,
+    Phase.RUNNING,
+    Phase.ESTOP,
+    Phase.RAMPING,
+    Phase.DONE,
+)
+_MODE_CURRENT, _MODE_DISABLE = SetpointMode.CURRENT, SetpointMode.DISABLE
+_ENABLED = DriveState.ENABLED
+
+
 class ControlLoop:
     """The daemon's cycle. ``now`` is seconds since the loop started (the caller's clock)."""
 
@@ -89,11 +102,11 @@ class ControlLoop:
         self._pending: dict[int, float] = {}
         self.safety = Safety(config)
         self.cycle_index = 0
-        self.phase = Phase.WAITING
+        self.phase = _WAITING
         self.counters: dict[int, int] = dict.fromkeys(self.nodes, 0)
         self._counter_mask = {n: self.codec.counter_mask(FrameKind.SETPOINT, n) for n in self.nodes}
         self.last_cmd: dict[int, float] = dict.fromkeys(self.nodes, 0.0)
-        self.last_mode = SetpointMode.DISABLE
+        self.last_mode = _MODE_DISABLE
         self.work = Histogram("work")
         self.lateness = Histogram("lateness")
         self.overruns = 0
@@ -130,8 +143,8 @@ class ControlLoop:
             self._bus_fault(self.table.bus_errors[-1])
             self.table.bus_errors.clear()
         self._handle_estops(n)
-        trip = self.safety.check(self.table.joints, n, running=self.phase is Phase.RUNNING)
-        if trip is None and self.phase is Phase.WAITING:
+        trip = self.safety.check(self.table.joints, n, running=self.phase is _RUNNING)
+        if trip is None and self.phase is _WAITING:
             trip = self.safety.check_startup(self.table.joints, n)
         if trip is not None:
             self._on_trip(trip)
@@ -141,7 +154,7 @@ class ControlLoop:
         ):
             self._broadcast(EStopAction.ASSERT, latched.reason)
         self._update_phase()
-        if self.phase in (Phase.RUNNING, Phase.RAMPING):
+        if self.phase in (_RUNNING, _RAMPING):
             self._send_commands(now)
         else:
             self._send_disabled()
@@ -193,24 +206,24 @@ class ControlLoop:
             self._broadcast(EStopAction.ASSERT, trip.reason)
 
     def _update_phase(self) -> None:
-        if self.phase is Phase.DONE:
+        if self.phase is _DONE:
             return
         if self._ramp_start is not None:
-            self.phase = Phase.RAMPING if self.safety.ready(self.table.joints) else Phase.DONE
+            self.phase = _RAMPING if self.safety.ready(self.table.joints) else _DONE
             if self.cycle_index - self._ramp_start >= self._ramp_cycles:
-                self.phase = Phase.DONE
+                self.phase = _DONE
             return
         if self.safety.estopped:
-            self.phase = Phase.ESTOP
+            self.phase = _ESTOP
         elif self.safety.ready(self.table.joints):
-            if self.phase is not Phase.RUNNING:
+            if self.phase is not _RUNNING:
                 self._told.clear()
                 self._say(f"cycle {self.cycle_index}: all joints fresh, running")
-            self.phase = Phase.RUNNING
+            self.phase = _RUNNING
         else:
-            if self.phase is not Phase.WAITING:
+            if self.phase is not _WAITING:
                 self._waiting_since = self.cycle_index
-            self.phase = Phase.WAITING
+            self.phase = _WAITING
             self._recover_drives()
 
     def _recover_drives(self) -> None:
@@ -260,12 +273,12 @@ class ControlLoop:
         limit = self.safety.limit
         if self._group is not None:  # packed layouts: the cycle's currents, then its frames
             self.safety.limit_into(self.nodes, cmds, scale, self._pending, self.last_cmd)
-            self.last_mode = SetpointMode.CURRENT
+            self.last_mode = _MODE_CURRENT
         else:
             for node in self.nodes:
                 i = limit(node, scale * cmds.get(node, 0.0))
-                self._send_setpoint(node, i, SetpointMode.CURRENT)
-        self._flush_setpoints(SetpointMode.CURRENT)
+                self._send_setpoint(node, i, _MODE_CURRENT)
+        self._flush_setpoints(_MODE_CURRENT)
 
     def _stuck_check(self) -> bool:
         """The stuck-encoder check on the current sent last cycle (what the drive's latest
@@ -274,7 +287,7 @@ class ControlLoop:
         sent = {
             n: self.last_cmd[n]
             for n in self.nodes
-            if joints[n].frozen and joints[n].drive_state is DriveState.ENABLED
+            if joints[n].frozen and joints[n].drive_state is _ENABLED
         }
         if not sent and not any(self.safety.stuck.values()):
             return False  # nothing frozen, nothing counting: check_stuck would only reset zeros
@@ -284,14 +297,14 @@ class ControlLoop:
         return trip is not None
 
     def _send_disabled(self) -> None:
-        if self.phase is Phase.DONE:
+        if self.phase is _DONE:
             if self._disable_left <= 0:
                 return
             self._disable_left -= 1
         for node in self.nodes:
             self.safety.zero(node)
-            self._send_setpoint(node, 0.0, SetpointMode.DISABLE)
-        self._flush_setpoints(SetpointMode.DISABLE)
+            self._send_setpoint(node, 0.0, _MODE_DISABLE)
+        self._flush_setpoints(_MODE_DISABLE)
 
     def _send_setpoint(self, node: int, current: float, mode: SetpointMode) -> None:
         if self._group is not None:
@@ -422,7 +435,7 @@ class ControlLoop:
     @property
     def finished(self) -> bool:
         """Ramped down and the disable setpoints are out."""
-        return self.phase is Phase.DONE and self._disable_left <= 0
+        return self.phase is _DONE and self._disable_left <= 0
 
     # --- reporting ------------------------------------------------------------------------
     def _say(self, text: str) -> None:
