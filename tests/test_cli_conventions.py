@@ -8,6 +8,8 @@ import argparse
 import io
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -297,6 +299,14 @@ def test_plot_is_a_switch_and_out_says_dir_or_file_on_every_command() -> None:
     assert {"identify", "demo", "compare", "diagnose"} <= set(plots)
     assert all(m in ("DIR", "FILE") for m in outs.values()), outs
     assert outs["fit"] == "FILE" and outs["identify"] == "DIR"
+    # the old form, a path after --plot, says where the PNG goes now: one line, status 2
+    r = subprocess.run(
+        [sys.executable, "-m", "firmware_py", "demo", "--plot", "demo.png"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "--plot takes no path (demo.png): the PNG goes into --out DIR" in r.stderr
 
 
 def test_compare_writes_its_plot_into_runs_unless_told(

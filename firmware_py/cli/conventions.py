@@ -64,6 +64,18 @@ class CommandParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
+    def parse_known_args(  # type: ignore[override]
+        self, args: list[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        """As argparse, and a path after the ``--plot`` switch (its old form on demo and
+        compare) is told where the PNG goes now, instead of "unrecognized arguments"."""
+        ns, extra = super().parse_known_args(args, namespace)
+        argv = list(sys.argv[1:] if args is None else args)
+        for k, token in enumerate(argv[:-1]):
+            if token == "--plot" and argv[k + 1] in extra and argv[k + 1].endswith(".png"):
+                self.error(f"--plot takes no path ({argv[k + 1]}): the PNG goes into --out DIR")
+        return ns, extra
+
 
 def parse_quantity(text: str, kind: str, bare: str | None = None) -> float:
     """``text`` in SI units of ``kind``. A bare number is in ``bare`` (default: the SI unit);
