@@ -49,7 +49,8 @@ def test_tx40_file_is_500_hz_joint_torque_of_a_fast_excitation() -> None:
     # joint angle [rad] within the axis' travel; speed up to the TX40's ~5 rad/s
     assert -1.8 < s["q"].min() < -1.7 and 2.0 < s["q"].max() < 2.15
     assert 4.0 < np.abs(s["qd"]).max() < 5.5
-    # i is joint torque [N·m], tens of N·m (not a motor current in A, not motor-side torque)
+    # tau is joint torque [N·m], tens of N·m (not a motor current in A, not motor-side torque)
+    assert s.unit == "N·m"
     assert 70.0 < np.abs(s["i"]).max() < 100.0
     # qd is the derivative of q: integrating it gives q back
     q_int = s["q"][0] + np.concatenate([[0.0], np.cumsum(0.5 * (s["qd"][1:] + s["qd"][:-1]) * dt)])
@@ -93,3 +94,18 @@ def test_tx40_fit_reproduces_the_published_friction(tmp_path: Path) -> None:
     for name, published in TX40_PUBLISHED.items():
         fitted = params[name]["value"]
         assert fitted == pytest.approx(published, rel=PUBLISHED_TOLERANCE), name
+
+
+def test_torque_data_is_printed_in_newton_metres(tmp_path: Path) -> None:
+    """A file with tau instead of i: every figure of the diagnosis is in N·m, and a written
+    copy keeps the column name."""
+    from firmware_py.data.samples import read_csv, write_csv
+    from firmware_py.diagnosis.diagnose import diagnose
+
+    s = read_csv(TX40)
+    text = diagnose(s, ["offset", "coulomb", "viscous"], candidates=("inertia",)).summary()
+    assert "N·m (in-sample)" in text and " A " not in text, text
+    copy = tmp_path / "copy.csv"
+    write_csv(copy, s)
+    assert copy.read_text().splitlines()[0].endswith("tau")
+    assert read_csv(copy).unit == "N·m"

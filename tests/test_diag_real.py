@@ -12,6 +12,12 @@ and the rotor inertia.
 - With axis 1 alone (``tx40_axis1.csv``) the other axes' coupling is not expressible: the
   verdicts reach the single-joint projection of the authors' structure and stop there, saying
   that structure is left.
+
+PAL TIAGo, arm_1 (vertical shoulder, harmonic drive, ~100 Hz ROS log, the file holds this joint
+only). The first verdict is inertia, the authors' structure: with q̈'s bandwidth searched (a few
+Hz for this slow excitation) its held-out gain passes the gate. The end then *equals* the
+authors' structure: issue 8's "below" is not reached on this file (what is left is a friction
+memory over ~7° after reversals, longer than any pre-sliding; see docs/diagnose.md).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ DATA = Path(__file__).parent / "data" / "staubli_tx40"
 TX40 = DATA / "tx40_axis1.csv"
 TX40_ARM = DATA / "tx40_arm.csv"
 TX40_URDF = DATA / "tx40.urdf"
+TIAGO = Path(__file__).parent / "data" / "tiago" / "tiago_arm1.csv"
 AUTHORS = ["offset", "coulomb", "viscous", "inertia"]
 START = ["offset", "coulomb", "viscous"]
 
@@ -66,6 +73,16 @@ def test_tx40_axis1_alone_reaches_the_authors_projection_and_says_what_is_left()
     assert end.base.heldout_rms == pytest.approx(authors, rel=0.01)
     assert end.base.heldout_rms < 0.35 * steps[0].base.heldout_rms
     assert "structure is left" in end.summary()
+
+
+def test_tiago_first_verdict_is_inertia_and_the_end_is_the_authors_structure() -> None:
+    s = read_csv(TIAGO)
+    authors = diagnose(s, AUTHORS, candidates=()).base.heldout_rms
+    steps = follow(s, START)
+    assert [d.verdict for d in steps] == ["inertia", "none"], steps[-1].summary()
+    assert steps[-1].base.heldout_rms <= 1.001 * authors
+    cutoff = steps[-1].fitted_base.term("inertia").hyper["qdd_cutoff_hz"]
+    assert 1.0 <= cutoff < 10.0  # slow excitation: q̈ is noise above a few hertz
 
 
 def test_arm_data_must_hold_every_joint_of_the_urdf() -> None:

@@ -217,3 +217,23 @@ def test_presliding_scalar_path_is_the_regressor_along_a_path() -> None:
     want = t.predict({"q": q, "qd": qd})
     got = [t.value(float(a), float(b), 25.0, 0.0) for a, b in zip(q, qd, strict=True)]
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_inertia_q_ddot_bandwidth_is_a_shape_parameter() -> None:
+    """qdd_cutoff_hz > 0: q̈ from q̇ low-passed there; 0: the state's q̈. A slow motion under
+    fast noise: the narrow estimate is closer to the true q̈ than the wide one."""
+    from firmware_py.model.terms import make_term
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 20, 0.01)
+    true_qdd = -((2 * np.pi * 0.3) ** 2) * np.sin(2 * np.pi * 0.3 * t)
+    qd = np.cos(2 * np.pi * 0.3 * t) * 2 * np.pi * 0.3 + rng.normal(0, 0.02, len(t))
+    state = {"t": t, "qd": qd, "qdd": np.zeros_like(t)}
+    plain = make_term("inertia")
+    assert np.all(plain.regressors(state) == 0.0)  # the state's q̈, as it is
+    err = {}
+    for cut in (3.0, 20.0):
+        term = make_term("inertia", hyper={"qdd_cutoff_hz": cut})
+        err[cut] = float(np.sqrt(np.mean((term.regressors(state)[:, 0] - true_qdd) ** 2)))
+    assert err[3.0] < 0.5 * err[20.0]
+    assert make_term("inertia").copy().hyper == {"qdd_cutoff_hz": 0.0}

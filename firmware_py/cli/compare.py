@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"firmware-py compare: {naming(e, args.data, args.model)}", file=sys.stderr)
         return 1
     print(f"joint {node}: {len(rungs)} versions scored on {args.data}")
-    print(ladder_table(rungs, floor))
+    print(ladder_table(rungs, floor, samples.unit))
     plot = args.plot or str(Path(args.model).with_name("ladder.png"))
     plot_ladder(rungs, floor, plot)
     print(f"plot: {plot}")

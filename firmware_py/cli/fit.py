@@ -156,7 +156,10 @@ def run(args: argparse.Namespace) -> int:
     for n in samples.notes:
         print(f"data: {n}")
     print(result.table())
-    print(f"held-out RMS ({DEFAULT_BLOCKS} contiguous blocks, as diagnose) = {heldout:.4g} A")
+    print(
+        f"held-out RMS ({DEFAULT_BLOCKS} contiguous blocks, as diagnose) = {heldout:.4g} "
+        f"{samples.unit}"
+    )
     try:
         mf = ModelFile.load(args.out) if args.out.exists() else ModelFile()
     except ModelFileError as e:

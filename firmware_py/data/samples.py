@@ -3,7 +3,9 @@ the fit and the diagnosis read them.
 
 Columns: t [s], joint, q [rad], qd [rad/s], qdd [rad/s², optional], i [A, measured Hall
 current], i_cmd [A, optional], temp [°C, optional], phase [text, optional]. Extra columns are
-kept but ignored.
+kept but ignored. Data measured as joint torque (a torque sensor, or a drive that reports
+torque) may carry ``tau`` [N·m] instead of ``i``: it is read into the same column and
+``Samples.unit`` says "N·m", so every printout names the unit the data is in.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from firmware_py.fileio import atomic_path
 COLUMNS = ("t", "joint", "q", "qd", "qdd", "i", "i_cmd", "temp", "phase")
 REQUIRED = ("t", "joint", "q", "qd", "i")
 NUMERIC = ("t", "q", "qd", "qdd", "i", "i_cmd", "temp")
+TORQUE = "tau"  # the measured column's name in data measured as torque [N·m]
 
 
 class DataError(ValueError):
@@ -32,6 +35,7 @@ class Samples:
     columns: dict[str, np.ndarray]
     source: str = ""
     notes: list[str] = field(default_factory=list)
+    unit: str = "A"  # of the measured column i: "A", or "N·m" when the file had tau
 
     def __len__(self) -> int:
         return len(self.columns["t"])
@@ -47,7 +51,8 @@ class Samples:
         return sorted({int(j) for j in self.columns["joint"]})
 
     def select(self, mask: np.ndarray) -> Samples:
-        return Samples({k: v[mask] for k, v in self.columns.items()}, self.source, list(self.notes))
+        cols = {k: v[mask] for k, v in self.columns.items()}
+        return Samples(cols, self.source, list(self.notes), self.unit)
 
     def joint(self, node: int) -> Samples:
         return self.select(self.columns["joint"] == node)
@@ -64,7 +69,7 @@ def write_csv(path: str | Path, samples: Samples) -> None:
     names = [c for c in COLUMNS if samples.has(c)]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(names)
+        w.writerow([TORQUE if (c == "i" and samples.unit == "N·m") else c for c in names])
         cols = [samples[c] for c in names]
         for k in range(len(samples)):
             w.writerow(
@@ -87,6 +92,10 @@ def read_csv(path: str | Path) -> Samples:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
             raise DataError(f"{p}: empty file") from None
+        unit = "A"
+        if "i" not in header and TORQUE in header:
+            header[header.index(TORQUE)] = "i"
+            unit = "N·m"
         missing = [c for c in REQUIRED if c not in header]
         if missing:
             raise DataError(f"{p}: missing column(s) {', '.join(missing)} (header: {header})")
@@ -121,7 +130,7 @@ def read_csv(path: str | Path) -> Samples:
     }
     if len(cols["t"]) == 0:
         raise DataError(f"{p}: no data rows")
-    s = Samples(cols, str(p))
+    s = Samples(cols, str(p), unit=unit)
     check_time(s)
     return s
 

@@ -177,6 +177,19 @@ def physical(effect: str, coefs: np.ndarray) -> str | None:
     return None
 
 
+def _inertia(searcher: Searcher) -> Prepared:
+    """J·q̈ with q̈'s bandwidth found from the data (``Inertia.qdd_cutoff_hz``), or the state's
+    q̈ as it is when that explains the current as well."""
+    plain = make_term("inertia")
+    sse0 = searcher.sse(searcher.columns(plain))
+    t = make_term("inertia")
+    lo, hi = t.hyper_bounds["qdd_cutoff_hz"]
+    sse = searcher.search(t, "qdd_cutoff_hz", lo, hi, 9)
+    if sse >= sse0:
+        return Prepared(plain, 0, "")
+    return Prepared(t, 1, f"q̈ low-passed at {t.hyper['qdd_cutoff_hz']:.3g} Hz")
+
+
 def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
     c0, ratio = spectrum.peak()
     if not math.isfinite(c0):
@@ -233,6 +246,8 @@ def prepare(
         return Prepared(t, 1, f"transmitted load = gravity + {j:.3g} A·s²/rad × q̈")
     if effect == "inertia" and "arm_inertia" in state:
         return arm_inertia(state, searcher.rows, urdf)
+    if effect == "inertia":
+        return _inertia(searcher)
     if effect == "stribeck":
         return _stribeck(searcher)
     if effect == "cogging":

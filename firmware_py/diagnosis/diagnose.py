@@ -57,7 +57,7 @@ from firmware_py.model.terms import BackEMF, Inertia, Term
 CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's...
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
 SEPARATION_COSINE = 0.995
-SHAPED_IN_BASE = ("stribeck", "cogging", "presliding")  # base terms whose shape is searched
+SHAPED_IN_BASE = ("stribeck", "cogging", "presliding", "inertia")  # shapes searched in a base
 
 
 @dataclass
@@ -284,7 +284,7 @@ def _analyse(
             prep.note += f"; {why_not}"
         shape = f"; {prep.note}" if prep.note else ""
         evidence = (
-            f"{prep.term.effect}: held-out RMS {base.heldout_rms:.4g} → {ho_rms:.4g} A "
+            f"{prep.term.effect}: held-out RMS {base.heldout_rms:.4g} → {ho_rms:.4g} {sel.unit} "
             f"({100 * gain:+.1f}%), ΔBIC {dbic:.1f} (n_eff {n_eff:.0f}), explains "
             f"{100 * err:.1f}% of the residual variance, better on {better}/{len(ho)} blocks"
             f"{shape}{'' if sig else ' — not significant'}"
@@ -511,6 +511,7 @@ def diagnose(
         ig=k["ig"],
         spectrum=spec,
         fitted_base=a.model,
+        unit=sel.unit,
     )
 
 

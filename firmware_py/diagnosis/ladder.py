@@ -111,22 +111,24 @@ def _change(before: list[str] | None, after: list[str]) -> str:
     return " ".join(parts) if parts else "refit"
 
 
-def ladder_table(rungs: list[Rung], floor: float) -> str:
+def ladder_table(rungs: list[Rung], floor: float, unit: str = "A") -> str:
+    """The versions, one line each; ``unit`` of the data ("A", or "N·m" for torque data)."""
     lines = [
         f"{'ver':>4} {'held-out RMS':>13} {'fit %':>7} {'ΔBIC':>10} {'as stored':>10}  "
         f"{'change':<18} terms",
     ]
     for r in rungs:
         lines.append(
-            f"v{r.version:<3} {r.heldout_rms:11.4g} A {r.fit_percent:7.1f} {r.delta_bic:10.1f} "
-            f"{r.as_stands_rms:8.4g} A  {r.change:<18} {', '.join(r.terms)}"
+            f"v{r.version:<3} {r.heldout_rms:11.4g} {unit:<3} {r.fit_percent:5.1f} "
+            f"{r.delta_bic:10.1f} {r.as_stands_rms:8.4g} {unit:<3} {r.change:<18} "
+            f"{', '.join(r.terms)}"
         )
     if rungs:
         first, lastr = rungs[0], rungs[-1]
         drop = 1 - lastr.heldout_rms / first.heldout_rms if first.heldout_rms > 0 else 0.0
         lines.append(
-            f"held-out RMS {first.heldout_rms:.4g} → {lastr.heldout_rms:.4g} A "
-            f"({100 * drop:.0f}% lower); noise floor {floor:.4g} A "
+            f"held-out RMS {first.heldout_rms:.4g} → {lastr.heldout_rms:.4g} {unit} "
+            f"({100 * drop:.0f}% lower); noise floor {floor:.4g} {unit} "
             f"({lastr.heldout_rms / floor:.2f}× the floor)"
         )
     return "\n".join(lines)

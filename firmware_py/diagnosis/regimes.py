@@ -48,9 +48,10 @@ class Regime:
             / self.total
         )
 
-    def sentence(self) -> str:
+    def sentence(self, unit: str = "A") -> str:
         return (
-            f"fails most for {self.range}: RMS {self.rms:.3g} A vs {self.rms_elsewhere:.3g} A "
+            f"fails most for {self.range}: RMS {self.rms:.3g} {unit} vs "
+            f"{self.rms_elsewhere:.3g} {unit} "
             f"elsewhere ({self.count} samples)"
         )
 

@@ -97,6 +97,7 @@ class Diagnosis:
     ig: np.ndarray | None = None
     spectrum: SpatialSpectrum | None = None
     fitted_base: JointModel | None = None
+    unit: str = "A"  # of the measured column: "A", or "N·m" for data measured as torque
 
     @property
     def residual(self) -> np.ndarray:
@@ -113,6 +114,7 @@ class Diagnosis:
             "where": [w.as_json() for w in self.where],
             "candidates": [c.as_json() for c in self.candidates],
             "verdict": self.verdict,
+            "unit": self.unit,
             "then": self.then,
             "warnings": self.warnings,
             "skipped": self.skipped,
@@ -149,19 +151,20 @@ class Diagnosis:
     def summary(self) -> str:
         """The printout: plain words, worst first."""
         b = self.base
+        u = self.unit
         lines = [
             f"joint {self.joint}: {self.samples} samples, base model {', '.join(b.terms)}",
-            f"  RMS {b.rms:.4g} A (in-sample), held-out RMS {b.heldout_rms:.4g} A, "
-            f"fit {b.fit_percent:.1f}% (held-out); noise floor {self.noise_floor:.4g} A",
+            f"  RMS {b.rms:.4g} {u} (in-sample), held-out RMS {b.heldout_rms:.4g} {u}, "
+            f"fit {b.fit_percent:.1f}% (held-out); noise floor {self.noise_floor:.4g} {u}",
         ]
         if self.as_stands is not None:
             lines.append(
-                f"  the model as it stands (no refit): RMS {self.as_stands['rms']:.4g} A, "
+                f"  the model as it stands (no refit): RMS {self.as_stands['rms']:.4g} {u}, "
                 f"fit {self.as_stands['fit_percent']:.1f}%"
             )
         lines.append("where it fails (held-out residual, worst regime per axis):")
         for g in worst_per_axis(self.where)[:6]:
-            lines.append(f"  {g.axis:<9} {g.sentence()}")
+            lines.append(f"  {g.axis:<9} {g.sentence(u)}")
         lines.append("candidates (ranked by held-out RMS):")
         for c in self.candidates:
             mark = "*" if c.significant else " "
@@ -183,7 +186,7 @@ class Diagnosis:
             top = next(c for c in self.candidates if c.effect == self.verdict)
             lines.append(
                 f"verdict: {self.verdict} — add it: held-out RMS {b.heldout_rms:.4g} → "
-                f"{top.heldout_rms:.4g} A ({100 * top.heldout_gain:.0f}% lower)"
+                f"{top.heldout_rms:.4g} {u} ({100 * top.heldout_gain:.0f}% lower)"
             )
             if self.then:
                 lines.append(f"  still significant once it is in: {', '.join(self.then)}")

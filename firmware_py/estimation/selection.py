@@ -61,6 +61,7 @@ class Selection:
     rest_speed: float
     notes: list[str] = field(default_factory=list)
     urdf: str = ""  # the arm description behind state["arm_inertia"], if any
+    unit: str = "A"  # of y: "A", or "N·m" for data measured as torque
 
     @property
     def n(self) -> int:
@@ -124,6 +125,7 @@ def select(
     rows = np.flatnonzero(keep)
     sel = Selection(node, state, y, rows, velocity_source, int(in_phase.sum()), rest_speed)
     sel.urdf = str(arm.source) if arm is not None else ""
+    sel.unit = samples.unit
     if sel.n_rest:
         sel.notes.append(
             f"{sel.n_rest} samples at rest (|qd| < {rest_speed:g} rad/s) left out: static "

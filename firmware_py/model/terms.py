@@ -511,7 +511,14 @@ class Inertia(Term):
     pose, Coriolis, centrifugal: ``firmware_py.model.arm_regressor``), read from the state's
     ``arm_inertia`` array, plus J·qdd for the rotor; the columns kept are the identifiable ones
     on the data it was fitted on, and ``urdf`` names the description they index, so a model
-    file says which arm it was fitted for."""
+    file says which arm it was fitted for.
+
+    ``qdd_cutoff_hz`` > 0: q̈ is the derivative of q̇ low-passed (zero phase) at that frequency,
+    a shape parameter searched like any other. Why: q̈ is estimated, and its noise attenuates
+    the fitted inertia and hides it (errors in variables); how much bandwidth the motion has,
+    and so where the estimate should stop, depends on the experiment (a 100 Hz arm log of slow
+    excitation wants a few Hz, a 1 kHz sweep more). 0 uses the state's q̈ (measured, or the
+    default estimate)."""
 
     arm_columns: tuple[int, ...] = ()
     urdf: str = ""
@@ -519,6 +526,9 @@ class Inertia(Term):
     group: ClassVar[Group] = Group.INERTIA
     signature: ClassVar[Signature] = Signature("qdd", "none", "none", 0.1)
     needs: ClassVar[tuple[str, ...]] = ("qdd",)
+    path_dependent: ClassVar[bool] = True  # a filtered q̈ needs the whole record in time order
+    default_hyper: ClassVar[dict[str, float]] = {"qdd_cutoff_hz": 0.0}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"qdd_cutoff_hz": (1.0, 25.0)}
 
     def __post_init__(self) -> None:
         self.arm_columns = tuple(int(c) for c in self.arm_columns)
@@ -534,7 +544,13 @@ class Inertia(Term):
         return {"arm_columns": list(self.arm_columns), "urdf": self.urdf}
 
     def regressors(self, s: State) -> np.ndarray:
-        qdd = np.asarray(s["qdd"], float)[:, None]
+        cut = float(self.hyper.get("qdd_cutoff_hz", 0.0))
+        if cut > 0 and "t" in s:
+            from firmware_py.data.derivative import acceleration
+
+            qdd = acceleration(s["t"], s["qd"], cutoff_hz=cut)[:, None]
+        else:
+            qdd = np.asarray(s["qdd"], float)[:, None]
         if not self.arm_columns:
             return qdd
         if "arm_inertia" not in s:
@@ -608,14 +624,17 @@ class Presliding(Term):
     """Friction with memory at reversals (Dahl, the simplest pre-sliding law): after each
     reversal friction builds up over a pre-sliding distance x_p along the path instead of
     stepping. The current is c·(z − sign(qd)), z the Dahl state along q: added to the base's
-    Coulomb c_C·sign(qd), c = c_C turns the step into Dahl's curve. x_p is searched."""
+    Coulomb c_C·sign(qd), c = c_C turns the step into Dahl's curve. x_p is searched, within
+    what pre-sliding can be: harmonic drives slide fully after roughly 0.1–1° of output motion
+    (shared/reference/effects.md), so the search stops at 2°; friction that builds up over
+    longer distances is not pre-sliding and is left for the where-report."""
 
     effect: ClassVar[str] = "presliding"
     signature: ClassVar[Signature] = Signature("q", "odd", "even", 0.1)
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     path_dependent: ClassVar[bool] = True
     default_hyper: ClassVar[dict[str, float]] = {"distance_rad": 0.005}
-    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"distance_rad": (2e-4, 0.2)}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"distance_rad": (2e-4, 0.035)}
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -78,7 +78,7 @@ def convert(git_dir: str = MIRROR, out: Path = OUT) -> Path:
     t = np.arange(len(q)) * DECIMATE / FS
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w") as f:
-        f.write("t,joint,q,qd,i\n")
+        f.write("t,joint,q,qd,tau\n")
         for k in range(len(t)):
             f.write(f"{t[k]:.4f},1,{q[k]:.7f},{qd[k]:.6f},{tau[k]:.5f}\n")
     return out
@@ -100,7 +100,7 @@ def convert_arm(git_dir: str = MIRROR, out: Path = ARM_OUT, urdf_out: Path = URD
     t = np.arange(len(q)) * DECIMATE / FS
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w") as f:
-        f.write("t,joint,q,qd,i\n")
+        f.write("t,joint,q,qd,tau\n")
         for k in range(len(t)):
             for j in range(q.shape[1]):
                 f.write(f"{t[k]:.4f},{j + 1},{q[k, j]:.7f},{qd[k, j]:.6f},{tau[k, j]:.5f}\n")
