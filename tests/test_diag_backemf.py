@@ -97,3 +97,19 @@ def test_fit_shortfall_recovers_a_synthetic_knee() -> None:
     assert abs(sf.gain - 1) <= 0.05
     quiet = fit_shortfall(i_cmd, i_cmd + rng.normal(0, 0.01, n), qd)
     assert not quiet.found
+
+
+def test_fit_shortfall_sees_through_a_current_sensor_offset() -> None:
+    """A Hall sensor reading 0.3 A high shifts i_cmd − i everywhere: the knee is still found,
+    and the offset is reported (a constant shortfall is the sensor, not the voltage)."""
+    rng = np.random.default_rng(4)
+    n = 20_000
+    qd = 2.0 * np.sin(np.linspace(0, 40, n))
+    i_cmd = 0.8 * np.sign(qd) + 0.3 * qd + rng.normal(0, 0.2, n)
+    i = i_cmd - deficit(i_cmd, qd, 4.0, 6.0) + 0.3 + rng.normal(0, 0.01, n)
+    sf = fit_shortfall(i_cmd, i, qd)
+    assert sf.found
+    assert abs(sf.rho_A_s_per_rad / 4.0 - 1) <= 0.05 and abs(sf.limit_A / 6.0 - 1) <= 0.05
+    assert abs(sf.offset_A + 0.3) <= 0.02
+    quiet = fit_shortfall(i_cmd, i_cmd + 0.3 + rng.normal(0, 0.01, n), qd)
+    assert not quiet.found  # an offset alone is no back-EMF

@@ -8,7 +8,9 @@ current is stuck at (±V − Kb·N·q̇)/R. Divided by R, the demand is w = i_cm
     d = i_cmd − i = c·(max(w − I_lim, 0) − max(−w − I_lim, 0)),   c ≈ 1 for an ideal loop,
 
 linear in c once the knee (ρ, I_lim) is searched; ``fit_shortfall`` finds it from i_cmd − i
-(c comes out below 1 where the loop's integrator and inductance soften the corner).
+(c comes out below 1 where the loop's integrator and inductance soften the corner). A current
+sensor's offset b shifts every i, so i_cmd − i carries −b everywhere; it is taken out first as
+the median of i_cmd − i (saturation touches a minority of the rows) and reported.
 
 Why this is not a residual of the measured current: the voltage limit changes which motion
 happens, not the relation between the motion and the current that produced it (J·q̈ = Kt·N·i
@@ -55,6 +57,7 @@ class Shortfall:
     rms_after_A: float  # RMS left once the voltage-limit model is subtracted
     saturated_share: float
     found: bool
+    offset_A: float = 0.0  # median of i_cmd − i: minus the current sensor's offset
 
     @property
     def knee_rad_s(self) -> float:
@@ -85,6 +88,7 @@ class Shortfall:
             "saturated_share": self.saturated_share,
             "knee_rad_s": self.knee_rad_s,
             "found": self.found,
+            "offset_A": self.offset_A,
         }
 
 
@@ -118,6 +122,8 @@ def fit_shortfall(i_cmd: np.ndarray, i: np.ndarray, qd: np.ndarray) -> Shortfall
     """Search ρ (log grid, then a finer one) and I_lim (values of |w|) on i_cmd − i."""
     i_cmd, i, qd = (np.asarray(a, float) for a in (i_cmd, i, qd))
     d_all = i_cmd - i
+    offset = float(np.median(d_all)) if len(d_all) else 0.0
+    d_all = d_all - offset
     k = max(1, len(d_all) // SEARCH_ROWS)
     d, ic, v = d_all[::k], i_cmd[::k], qd[::k]
     best = (math.inf, math.nan, math.nan, 0.0)
@@ -134,7 +140,7 @@ def fit_shortfall(i_cmd: np.ndarray, i: np.ndarray, qd: np.ndarray) -> Shortfall
     rms = math.sqrt(float(np.mean(d_all**2))) if len(d_all) else 0.0
     _, rho, lim, _ = best
     if not math.isfinite(rho):
-        return Shortfall(math.nan, math.nan, 0.0, rms, rms, 0.0, False)
+        return Shortfall(math.nan, math.nan, 0.0, rms, rms, 0.0, False, offset)
     e = deficit(i_cmd, qd, rho, lim)
     ee = float(e @ e)
     c = float(e @ d_all) / ee if ee > 0 else 0.0
@@ -148,4 +154,4 @@ def fit_shortfall(i_cmd: np.ndarray, i: np.ndarray, qd: np.ndarray) -> Shortfall
         and 1.0 - (after / rms) ** 2 >= MIN_EXPLAINED
         and shortfall >= MIN_SHORTFALL_SIGMA * max(scatter, 1e-12)
     )
-    return Shortfall(rho, lim, c, rms, after, float(np.mean(sat)), found)
+    return Shortfall(rho, lim, c, rms, after, float(np.mean(sat)), found, offset)
