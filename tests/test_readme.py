@@ -23,6 +23,7 @@ WALKED = {
     "Identify a joint in five commands": "test_identify_block_runs_as_written",
     "Diagnose: where the model fails, and what is missing": "test_diagnose_session_as_printed",
     "Watching the bus": "test_bus_watching_session_in_the_guest",
+    "Diagnosing a joint of an arm": "test_arm_diagnosis_as_printed",
 }
 NOT_RUN = {
     "firmware_py": "make demo / make test: the whole suite is what runs this test (recursion)",
@@ -134,6 +135,21 @@ def test_diagnose_session_as_printed(tmp_path: Path) -> None:
     for want in re.findall(r"^(verdict: \S+|joint 1: \d+ versions scored on \S+)", text, re.M):
         assert want in printed, (want, printed[-3000:])
     assert (tmp_path / "report" / "index.html").exists()
+
+
+@pytest.mark.slow
+def test_arm_diagnosis_as_printed() -> None:
+    """The arm session on the checkout's real data (read only): its verdict lines as shown."""
+    lang, text = block("Diagnosing a joint of an arm")
+    printed = ""
+    for cmd in commands(text, lang):
+        r = sh(cmd, ROOT)
+        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
+        printed += r.stdout
+    wants = re.findall(r"^verdict: .+$", text, re.M)
+    assert len(wants) == 2
+    for want in wants:
+        assert want in printed, (want, printed[-3000:])
 
 
 @pytest.mark.vcan
