@@ -5,6 +5,9 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 VCAN    := ../shared/tools/with-vcan
 NETNS   := ../shared/tools/with-netns
+# one BLAS thread (small matrices; threads only spin on a shared machine): see firmware_py/__init__
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 .PHONY: demo test check test-fast test-vcan lint format bench dbc clean
 

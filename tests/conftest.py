@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import socket
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # as firmware_py does, before numpy loads (see its docstring)
 
 import pytest
 
