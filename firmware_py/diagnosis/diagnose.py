@@ -131,14 +131,17 @@ def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[sl
     arm's gravity row (in the diagnosis only: a model file keeps single-link gravity)."""
     use_arm_rows(model, sel)
     arm_g = sel.state.get(ARM_COLUMN)
+    fresh = [not np.any(t.coefs) for t in model.terms]  # before any fit below sets coefs
     for k, t in enumerate(model.terms):
-        if isinstance(t, Gravity) and not np.any(t.coefs) and arm_g is not None:
+        if isinstance(t, Gravity) and fresh[k] and arm_g is not None:
             if np.any(arm_g[sel.rows]):
                 model.terms[k] = arm_gravity(arm_g[sel.rows]).term
+    for k, t in enumerate(model.terms):
+        if t.effect not in SHAPED_IN_BASE or not fresh[k] or isinstance(t, Gravity):
             continue
-        if t.effect not in SHAPED_IN_BASE or np.any(t.coefs):
-            continue
-        others = JointModel([u for j, u in enumerate(model.terms) if j != k])
+        # copies: fitting the others must not set their coefficients (it would make a fresh
+        # term look fitted, and its shape would never be searched)
+        others = JointModel([u.copy() for j, u in enumerate(model.terms) if j != k])
         x, _, s = fit_structure(others, sel.state, y, sel.rows, bounds)
         resid = y - x @ np.concatenate([u.coefs for u in others.terms] or [np.zeros(0)])
         q = s["q"][sel.rows]
