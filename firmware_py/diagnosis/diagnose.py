@@ -133,9 +133,8 @@ def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[sl
     arm_g = sel.state.get(ARM_COLUMN)
     fresh = [not np.any(t.coefs) for t in model.terms]  # before any fit below sets coefs
     for k, t in enumerate(model.terms):
-        if isinstance(t, Gravity) and fresh[k] and arm_g is not None:
-            if np.any(arm_g[sel.rows]):
-                model.terms[k] = arm_gravity(arm_g[sel.rows]).term
+        if isinstance(t, Gravity) and fresh[k] and arm_g is not None and np.any(arm_g[sel.rows]):
+            model.terms[k] = arm_gravity(arm_g[sel.rows]).term
     for k, t in enumerate(model.terms):
         if t.effect not in SHAPED_IN_BASE or not fresh[k] or isinstance(t, Gravity):
             continue
