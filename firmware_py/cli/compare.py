@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"firmware-py compare: {naming(e, args.data, args.model)}", file=sys.stderr)
         return 1
     print(f"joint {node}: {len(rungs)} versions scored on {args.data}")
-    print(ladder_table(rungs, floor))
+    print(ladder_table(rungs, floor, samples.unit))
     if args.plot:
         plot = out_dir(args, "compare") / "ladder.png"
         plot_ladder(rungs, floor, str(plot))
