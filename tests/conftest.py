@@ -7,6 +7,9 @@ import socket
 
 import pytest
 
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # as firmware_py does, before numpy loads (see its docstring)
+
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
 # machine: the arm's three took 590-900 s each at load 13, a tenth of the suite's test time),
 # started first so that no worker is left running one of them alone at the end: longest-first
