@@ -9,6 +9,7 @@ thread, as the demo does. Both return a ``SimResult`` with one sample per daemon
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import sys
 import threading
@@ -46,6 +47,20 @@ TRACE_FIELDS = (
 )
 
 SWITCH_INTERVAL_S = 0.0002  # GIL hand-over in run_threaded (Python's default is 5 ms)
+
+
+def _deepcopy_bytearray(x: bytearray, memo: dict[int, object]) -> bytearray:
+    y = bytearray(x)
+    memo[id(x)] = y
+    return y
+
+
+# python-can's virtual bus deep-copies every frame it delivers, and a Message's payload is a
+# bytearray, which the standard library copies generically (__reduce_ex__, _reconstruct): a
+# third of the bus' cost, ~10% of an arm's lock-step cycle (18 frames per cycle). A plain
+# bytearray holds only bytes, so copying it directly gives the same object the generic path
+# gives (exact type only: subclasses keep the generic path).
+copy._deepcopy_dispatch.setdefault(bytearray, _deepcopy_bytearray)  # type: ignore[attr-defined]
 
 OnCycle = Callable[[int, float, ControlLoop, EmulatorNode], bool | None]
 Hand = HandScript | Mapping[int, HandScript] | None
