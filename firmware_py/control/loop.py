@@ -259,9 +259,7 @@ class ControlLoop:
             scale = max(0.0, 1.0 - (self.cycle_index - self._ramp_start) / self._ramp_cycles)
         limit = self.safety.limit
         if self._group is not None:  # packed layouts: the cycle's currents, then its frames
-            pending, last, get = self._pending, self.last_cmd, cmds.get
-            for node in self.nodes:
-                pending[node] = last[node] = limit(node, scale * get(node, 0.0))
+            self.safety.limit_into(self.nodes, cmds, scale, self._pending, self.last_cmd)
             self.last_mode = SetpointMode.CURRENT
         else:
             for node in self.nodes:
@@ -278,6 +276,8 @@ class ControlLoop:
             for n in self.nodes
             if joints[n].frozen and joints[n].drive_state is DriveState.ENABLED
         }
+        if not sent and not any(self.safety.stuck.values()):
+            return False  # nothing frozen, nothing counting: check_stuck would only reset zeros
         trip = self.safety.check_stuck(self.cycle_index, joints, sent)
         if trip is not None:
             self._on_trip(trip)
