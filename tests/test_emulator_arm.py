@@ -188,3 +188,27 @@ def test_hall_noise_in_blocks_is_the_joints_own_stream() -> None:
     assert np.array_equal(got, ref)
     other = ph._standard_normal(4, 10)  # another joint: its own stream, from its start
     assert np.array_equal(other, np.random.default_rng(3 * 1000 + 4 + 1).standard_normal(10))
+
+
+def test_lockstep_copies_frame_payloads_as_the_generic_deepcopy_does() -> None:
+    """The direct bytearray copy sim.lockstep registers: equal bytes, a new object, shared
+    references kept shared, subclasses (with their attributes) on the generic path."""
+    import copy
+
+    import can
+
+    import firmware_py.sim.lockstep  # noqa: F401 - registers the copy
+
+    m = can.Message(arbitration_id=0x101, data=[1, 2, 3, 250], is_extended_id=False)
+    c = copy.deepcopy(m)
+    assert c.data == m.data and c.data is not m.data and type(c.data) is bytearray
+    b = bytearray(b"xy")
+    pair = copy.deepcopy([b, b])
+    assert pair[0] is pair[1] and pair[0] == b and pair[0] is not b
+
+    class Tagged(bytearray):
+        pass
+
+    t = Tagged(b"z")
+    t.tag = 7  # type: ignore[attr-defined]
+    assert copy.deepcopy(t).tag == 7
