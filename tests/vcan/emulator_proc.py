@@ -38,10 +38,10 @@ def main() -> int:
     estop_rx: list[int] = []
     handle = node.handle
 
-    def recording_handle(msg: can.Message) -> None:
+    def recording_handle(msg: can.Message, now: int | None = None) -> None:
         if msg.arbitration_id == estop_id:
-            estop_rx.append(node.substeps)
-        handle(msg)
+            estop_rx.append(node.substeps if now is None else now)
+        handle(msg, now)
 
     node.handle = recording_handle  # type: ignore[method-assign]
     stop = threading.Event()
