@@ -30,6 +30,9 @@ RANGE = Range(-1.2, 1.2)
 BASE = ["offset", "gravity", "coulomb", "viscous", "inertia"]  # an excite: inertia is in
 
 
+LOW_BUS = pytest.mark.xdist_group("backemf-12V")  # one worker runs the 12 V experiment once
+
+
 def _scenario(bus_V: float) -> Scenario:
     return load_scenario("teo_shoulder").replace_joint(hall_noise_A=0.03, bus_voltage_V=bus_V)
 
@@ -50,6 +53,7 @@ def data() -> Callable[[float], tuple[Samples, Scenario]]:
     return get
 
 
+@LOW_BUS
 def test_voltage_knee_found_at_a_low_bus(data: Callable[[float], tuple[Samples, Scenario]]) -> None:
     s, sc = data(12.0)
     j = sc.joint
@@ -77,6 +81,7 @@ def test_no_saturation_at_the_normal_bus(data: Callable[[float], tuple[Samples, 
     assert "no voltage saturation" in d.skipped["backemf"], d.skipped
 
 
+@LOW_BUS
 def test_no_i_cmd_no_backemf(data: Callable[[float], tuple[Samples, Scenario]]) -> None:
     s, _ = data(12.0)
     cols = {k: s[k] for k in s.columns if k != "i_cmd"}
@@ -97,3 +102,19 @@ def test_fit_shortfall_recovers_a_synthetic_knee() -> None:
     assert abs(sf.gain - 1) <= 0.05
     quiet = fit_shortfall(i_cmd, i_cmd + rng.normal(0, 0.01, n), qd)
     assert not quiet.found
+
+
+def test_fit_shortfall_sees_through_a_current_sensor_offset() -> None:
+    """A Hall sensor reading 0.3 A high shifts i_cmd − i everywhere: the knee is still found,
+    and the offset is reported (a constant shortfall is the sensor, not the voltage)."""
+    rng = np.random.default_rng(4)
+    n = 20_000
+    qd = 2.0 * np.sin(np.linspace(0, 40, n))
+    i_cmd = 0.8 * np.sign(qd) + 0.3 * qd + rng.normal(0, 0.2, n)
+    i = i_cmd - deficit(i_cmd, qd, 4.0, 6.0) + 0.3 + rng.normal(0, 0.01, n)
+    sf = fit_shortfall(i_cmd, i, qd)
+    assert sf.found
+    assert abs(sf.rho_A_s_per_rad / 4.0 - 1) <= 0.05 and abs(sf.limit_A / 6.0 - 1) <= 0.05
+    assert abs(sf.offset_A + 0.3) <= 0.02
+    quiet = fit_shortfall(i_cmd, i_cmd + 0.3 + rng.normal(0, 0.01, n), qd)
+    assert not quiet.found  # an offset alone is no back-EMF

@@ -59,7 +59,7 @@ from firmware_py.model.terms import BackEMF, Gravity, Inertia, Term
 CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's...
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
 SEPARATION_COSINE = 0.995
-SHAPED_IN_BASE = ("stribeck", "cogging", "presliding")  # base terms whose shape is searched
+SHAPED_IN_BASE = ("stribeck", "cogging", "presliding", "inertia")  # shapes searched in a base
 
 
 @dataclass
@@ -131,14 +131,16 @@ def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[sl
     arm's gravity row (in the diagnosis only: a model file keeps single-link gravity)."""
     use_arm_rows(model, sel)
     arm_g = sel.state.get(ARM_COLUMN)
+    fresh = [not np.any(t.coefs) for t in model.terms]  # before any fit below sets coefs
     for k, t in enumerate(model.terms):
-        if isinstance(t, Gravity) and not np.any(t.coefs) and arm_g is not None:
-            if np.any(arm_g[sel.rows]):
-                model.terms[k] = arm_gravity(arm_g[sel.rows]).term
+        if isinstance(t, Gravity) and fresh[k] and arm_g is not None and np.any(arm_g[sel.rows]):
+            model.terms[k] = arm_gravity(arm_g[sel.rows]).term
+    for k, t in enumerate(model.terms):
+        if t.effect not in SHAPED_IN_BASE or not fresh[k] or isinstance(t, Gravity):
             continue
-        if t.effect not in SHAPED_IN_BASE or np.any(t.coefs):
-            continue
-        others = JointModel([u for j, u in enumerate(model.terms) if j != k])
+        # copies: fitting the others must not set their coefficients (it would make a fresh
+        # term look fitted, and its shape would never be searched)
+        others = JointModel([u.copy() for j, u in enumerate(model.terms) if j != k])
         x, _, s = fit_structure(others, sel.state, y, sel.rows, bounds)
         resid = y - x @ np.concatenate([u.coefs for u in others.terms] or [np.zeros(0)])
         q = s["q"][sel.rows]
@@ -292,7 +294,7 @@ def _analyse(
             prep.note += f"; {why_not}"
         shape = f"; {prep.note}" if prep.note else ""
         evidence = (
-            f"{prep.term.effect}: held-out RMS {base.heldout_rms:.4g} → {ho_rms:.4g} A "
+            f"{prep.term.effect}: held-out RMS {base.heldout_rms:.4g} → {ho_rms:.4g} {sel.unit} "
             f"({100 * gain:+.1f}%), ΔBIC {dbic:.1f} (n_eff {n_eff:.0f}), explains "
             f"{100 * err:.1f}% of the residual variance, better on {better}/{len(ho)} blocks"
             f"{shape}{'' if sig else ' — not significant'}"
@@ -520,6 +522,7 @@ def diagnose(
         ig=k["ig"],
         spectrum=spec,
         fitted_base=a.model,
+        unit=sel.unit,
     )
 
 
