@@ -77,12 +77,17 @@ def test_tx40_axis1_alone_reaches_the_authors_projection_and_says_what_is_left()
 
 def test_tiago_first_verdict_is_inertia_and_the_end_is_the_authors_structure() -> None:
     s = read_csv(TIAGO)
-    authors = diagnose(s, AUTHORS, candidates=()).base.heldout_rms
     steps = follow(s, START)
     assert [d.verdict for d in steps] == ["inertia", "none"], steps[-1].summary()
-    assert steps[-1].base.heldout_rms <= 1.001 * authors
-    cutoff = steps[-1].fitted_base.term("inertia").hyper["qdd_cutoff_hz"]
+    inertia = steps[-1].fitted_base.term("inertia")
+    assert inertia is not None
+    cutoff = inertia.hyper["qdd_cutoff_hz"]
     assert 1.0 <= cutoff < 10.0  # slow excitation: q̈ is noise above a few hertz
+    # the authors' structure scored fairly: with the same q̈ as the ladder's inertia
+    authors_model = JointModel.from_effects(AUTHORS)
+    authors_model.term("inertia").hyper["qdd_cutoff_hz"] = cutoff  # type: ignore[union-attr]
+    authors = diagnose(s, authors_model, candidates=()).base.heldout_rms
+    assert steps[-1].base.heldout_rms <= 1.001 * authors
 
 
 def test_arm_data_must_hold_every_joint_of_the_urdf() -> None:

@@ -59,7 +59,11 @@ from firmware_py.model.terms import BackEMF, Gravity, Inertia, Term
 CONFUSED_GAIN_RATIO = 0.7  # runner-up gain at least this share of the winner's...
 CONFUSED_OVERLAP = 0.5  # ...and at most this share of its gain left once the winner is in
 SEPARATION_COSINE = 0.995
-SHAPED_IN_BASE = ("stribeck", "cogging", "presliding", "inertia")  # shapes searched in a base
+# shapes searched in a base. Not inertia's q̈ bandwidth: on cruise-only data (friction sweeps)
+# inertia carries almost nothing, and a low-passed q̈ would be tuned to whatever ripple the speed
+# loop leaves in q̇ (a cogging case on the emulator lost its verdict that way); it is searched
+# when inertia is a candidate, and kept once it is in a model.
+SHAPED_IN_BASE = ("stribeck", "cogging", "presliding")
 
 
 @dataclass
