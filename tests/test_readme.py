@@ -68,6 +68,18 @@ def block(title: str) -> tuple[str, str]:
     return found
 
 
+def run_block(title: str, cwd: Path) -> tuple[str, str]:
+    """(the block's text, what its commands printed), each command run as written in ``cwd``
+    and required to succeed."""
+    lang, text = block(title)
+    printed = ""
+    for cmd in commands(text, lang):
+        r = sh(cmd, cwd)
+        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
+        printed += r.stdout
+    return text, printed
+
+
 def env() -> dict[str, str]:
     return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "COLUMNS": "100"}
 
@@ -126,12 +138,7 @@ def test_identify_block_runs_as_written(tmp_path: Path) -> None:
 def test_diagnose_session_as_printed(tmp_path: Path) -> None:
     """The console session: its commands as written, and the lines it prints that matter (the
     verdicts and the ladder's length) as the README shows them."""
-    lang, text = block("Diagnose: where the model fails, and what is missing")
-    printed = ""
-    for cmd in commands(text, lang):
-        r = sh(cmd, tmp_path)
-        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
-        printed += r.stdout
+    text, printed = run_block("Diagnose: where the model fails, and what is missing", tmp_path)
     for want in re.findall(r"^(verdict: \S+|joint 1: \d+ versions scored on \S+)", text, re.M):
         assert want in printed, (want, printed[-3000:])
     assert (tmp_path / "report" / "index.html").exists()
@@ -140,12 +147,7 @@ def test_diagnose_session_as_printed(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_arm_diagnosis_as_printed() -> None:
     """The arm session on the checkout's real data (read only): its verdict lines as shown."""
-    lang, text = block("Diagnosing a joint of an arm")
-    printed = ""
-    for cmd in commands(text, lang):
-        r = sh(cmd, ROOT)
-        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
-        printed += r.stdout
+    text, printed = run_block("Diagnosing a joint of an arm", ROOT)
     wants = re.findall(r"^verdict: .+$", text, re.M)
     assert len(wants) == 2
     for want in wants:

@@ -47,7 +47,6 @@ URDF_OUT = OUT.with_name("tx40.urdf")
 GEAR = np.array([32.0, 32.0, 45.0, -48.0, 45.0, 32.0])  # N per axis (T40X_config.yaml)
 URDF_SHIFT = np.array([0.0, -np.pi / 2, np.pi / 2, 0.0, 0.0, 0.0])  # FIGAROH's calibration
 FS = 5000.0  # Hz, the example's ts = 0.0002 s
-RATIO = 32.0  # axis-1 gear ratio N1
 DECIMATE = 10  # 5 kHz → 500 Hz
 CUTOFF = 100.0  # Hz, FIGAROH's Butterworth cut-off for this data
 
@@ -67,25 +66,9 @@ def read_table(git_dir: str, name: str) -> np.ndarray:
     return np.loadtxt(io.StringIO(show(git_dir, f"{SOURCE}/{name}")), delimiter=",", skiprows=1)
 
 
-def convert(git_dir: str = MIRROR, out: Path = OUT) -> Path:
-    curr = read_table(git_dir, "curr_data.csv")[:, 0]
-    motor = read_table(git_dir, "pos_read_data.csv")[:, 0]
-    b, a = signal.butter(4, CUTOFF / (FS / 2))
-    q = signal.filtfilt(b, a, motor / RATIO)
-    qd = np.gradient(q, 1.0 / FS)
-    tau = signal.decimate(RATIO * curr, DECIMATE, zero_phase=True)
-    q, qd = q[::DECIMATE], qd[::DECIMATE]
-    t = np.arange(len(q)) * DECIMATE / FS
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w") as f:
-        f.write("t,joint,q,qd,tau\n")
-        for k in range(len(t)):
-            f.write(f"{t[k]:.4f},1,{q[k]:.7f},{qd[k]:.6f},{tau[k]:.5f}\n")
-    return out
-
-
-def convert_arm(git_dir: str = MIRROR, out: Path = ARM_OUT, urdf_out: Path = URDF_OUT) -> Path:
-    """Every axis, in the URDF's joint convention, and the URDF beside it."""
+def axes(git_dir: str = MIRROR) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, q, qd, tau) of every axis at 500 Hz, q in the URDF's convention (axis 1's is motor
+    angle / 32, as FIGAROH has it: its rows of R and T are diagonal)."""
     curr = read_table(git_dir, "curr_data.csv")
     motor = read_table(git_dir, "pos_read_data.csv")
     reduction = np.diag(GEAR)
@@ -97,13 +80,29 @@ def convert_arm(git_dir: str = MIRROR, out: Path = ARM_OUT, urdf_out: Path = URD
     qd = np.gradient(q, 1.0 / FS, axis=0)
     tau = signal.decimate(curr @ transmission.T, DECIMATE, axis=0, zero_phase=True)
     q, qd = q[::DECIMATE], qd[::DECIMATE]
-    t = np.arange(len(q)) * DECIMATE / FS
+    return np.arange(len(q)) * DECIMATE / FS, q, qd, tau
+
+
+def write(out: Path, t: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> Path:
+    """The sample CSV, one row per joint (column) per sample; tau in N·m."""
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w") as f:
         f.write("t,joint,q,qd,tau\n")
         for k in range(len(t)):
             for j in range(q.shape[1]):
                 f.write(f"{t[k]:.4f},{j + 1},{q[k, j]:.7f},{qd[k, j]:.6f},{tau[k, j]:.5f}\n")
+    return out
+
+
+def convert(git_dir: str = MIRROR, out: Path = OUT) -> Path:
+    """Axis 1 alone."""
+    t, q, qd, tau = axes(git_dir)
+    return write(out, t, q[:, :1], qd[:, :1], tau[:, :1])
+
+
+def convert_arm(git_dir: str = MIRROR, out: Path = ARM_OUT, urdf_out: Path = URDF_OUT) -> Path:
+    """Every axis, in the URDF's joint convention, and the URDF beside it."""
+    write(out, *axes(git_dir))
     urdf_out.write_text(show(git_dir, URDF))
     return out
 
