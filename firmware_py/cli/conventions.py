@@ -132,6 +132,18 @@ def add_bus_arguments(
     p.add_argument("-b", "--bitrate", type=int, default=None, help="bus bitrate [bit/s]")
 
 
+def add_daemon_arguments(p: argparse.ArgumentParser | Any) -> None:
+    """Where a command finds the running daemon (mode, payload): its bus and control socket."""
+    p.add_argument(
+        "-i",
+        "--interface",
+        default=DEFAULT_INTERFACE,
+        help=interface_help(DEFAULT_INTERFACE, "of the daemon"),
+    )
+    p.add_argument("-c", "--channel", default="firmware_py", help="the daemon's channel")
+    p.add_argument("--socket", type=Path, default=None, help="the daemon's control socket")
+
+
 def add_json_argument(p: argparse.ArgumentParser | Any, what: str) -> None:
     """--json [FILE]: one JSON document, to FILE or (no FILE, or -) to stdout."""
     p.add_argument(

@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help
+from firmware_py.cli.conventions import add_daemon_arguments
 from firmware_py.protocol.control_socket import SocketDirError, request, socket_path
 
 MODES = ("off", "gravity", "lfzg", "zfzg")  # model.Mode, without importing the model (numpy)
@@ -25,14 +24,7 @@ MODES = ("off", "gravity", "lfzg", "zfzg")  # model.Mode, without importing the 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("mode", choices=[*MODES, "status", "estop"])
     p.add_argument("--xi", type=float, default=None, help="friction share for lfzg, 0 < xi < 1")
-    p.add_argument(
-        "-i",
-        "--interface",
-        default=DEFAULT_INTERFACE,
-        help=interface_help(DEFAULT_INTERFACE, "of the daemon"),
-    )
-    p.add_argument("-c", "--channel", default="firmware_py", help="the daemon's channel")
-    p.add_argument("--socket", type=Path, default=None, help="the daemon's control socket")
+    add_daemon_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:

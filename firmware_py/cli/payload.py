@@ -15,23 +15,15 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
-from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help
+from firmware_py.cli.conventions import add_daemon_arguments
 from firmware_py.control.ctlsock import request, socket_path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("mass_kg", type=float, help="payload mass [kg], 0 for none")
     p.add_argument("--com", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
-    p.add_argument(
-        "-i",
-        "--interface",
-        default=DEFAULT_INTERFACE,
-        help=interface_help(DEFAULT_INTERFACE, "of the daemon"),
-    )
-    p.add_argument("-c", "--channel", default="firmware_py", help="the daemon's channel")
-    p.add_argument("--socket", type=Path, default=None, help="the daemon's control socket")
+    add_daemon_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
