@@ -7,8 +7,7 @@ import socket
 
 import pytest
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # as firmware_py does, before numpy loads (see its docstring)
+import firmware_py  # noqa: E402, F401  (one BLAS thread, set before numpy loads: see its __init__)
 
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
 # machine: the arm's three took 590-900 s each at load 13, a tenth of the suite's test time),
