@@ -7,8 +7,9 @@ and the rotor inertia.
 - With every axis and the arm's URDF (``tx40_arm.csv``, ``tx40.urdf``) that structure is
   expressible: ``inertia`` is the axis' row of the arm's rigid-body regressor. Issue 8's
   acceptance: following the verdicts from offset, Coulomb, viscous must end *below* the
-  held-out RMS of the authors' structure; here inertia comes first, and pre-sliding friction
-  (friction with memory at the reversals, which the authors' model lacks) takes it below.
+  held-out RMS of the authors' structure; here inertia comes first, and friction rising less
+  than linearly with speed (``viscous_sublinear``, which the authors' model lacks) takes it
+  27% below.
 - With axis 1 alone (``tx40_axis1.csv``) the other axes' coupling is not expressible: the
   verdicts reach the single-joint projection of the authors' structure and stop there, saying
   that structure is left.
@@ -57,11 +58,12 @@ def test_tx40_arm_verdicts_end_below_the_authors_structure() -> None:
     authors = diagnose(s, AUTHORS, candidates=(), **kw).base.heldout_rms
     steps = follow(s, START, **kw)
     verdicts = [d.verdict for d in steps]
-    assert verdicts[0] == "inertia", steps[0].summary()
-    assert verdicts[-1] == "none", steps[-1].summary()
+    # what the authors' model lacks: friction rising less than linearly with speed
+    assert verdicts == ["inertia", "viscous_sublinear", "none"], steps[-1].summary()
     end = steps[-1].base.heldout_rms
-    assert end < authors, f"{verdicts}: ends at {end:.4g}, authors' structure {authors:.4g}"
-    assert "presliding" in verdicts, verdicts  # what the authors' model lacks
+    assert end < 0.8 * authors, f"{verdicts}: ends at {end:.4g}, authors' structure {authors:.4g}"
+    film = steps[-1].fitted_base.term("viscous_sublinear")
+    assert film is not None and film.coefs[0] > 0 and 0.5 < film.hyper["power"] < 0.95
 
 
 def test_tx40_axis1_alone_reaches_the_authors_projection_and_says_what_is_left() -> None:
@@ -114,7 +116,19 @@ def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
     )
     assert ModelFile.load(model).joint(1).urdf == urdf
     assert (
-        main(["model", "add", "presliding", "--model", str(model), "--joint", "1", "--data", data])
+        main(
+            [
+                "model",
+                "add",
+                "viscous_sublinear",
+                "--model",
+                str(model),
+                "--joint",
+                "1",
+                "--data",
+                data,
+            ]
+        )
         == 0
     )
     assert main(["fit", data, "--joint", "1", "--model", str(model), "--out", str(model)]) == 0
@@ -136,6 +150,6 @@ def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
     )
     assert rc == 0
     rungs = json.loads(out.read_text())["versions"]
-    assert [r["change"] for r in rungs] == ["first", "+presliding", "refit"]
-    assert rungs[-1]["heldout_rms"] < 0.97 * rungs[0]["heldout_rms"]
+    assert [r["change"] for r in rungs] == ["first", "+viscous_sublinear", "refit"]
+    assert rungs[-1]["heldout_rms"] < 0.8 * rungs[0]["heldout_rms"]
     assert plot.stat().st_size > 0

@@ -359,3 +359,21 @@ def test_nonlinear_viscous_adds_odd_powers_of_speed(current: float) -> None:
     v_off, _ = steady_velocity(base, current)
     assert v_on == pytest.approx(brentq(law, -5, 5), rel=0.01)
     assert abs(v_on) < 0.9 * abs(v_off)
+
+
+@pytest.mark.parametrize("current", [0.9, -0.9])
+def test_lubricant_film_drag_grows_as_speed_to_one_minus_the_thickness_exponent(
+    current: float,
+) -> None:
+    base = TEO.only_effects("coulomb", "viscous")
+    film = {"drag_Nm": 3.0, "reference_rad_s": 1.0, "thickness_exponent": 0.6}
+    sc = base.with_effects(lubricant_film=film)
+    tau = current * sc.truth()["kt_link"]
+
+    def law(v: float) -> float:  # shear ∝ speed / thickness, thickness ∝ speed^0.6
+        return _cv(sc, v) + 3.0 * abs(v) ** 0.4 * math.copysign(1.0, v) - tau
+
+    v_on, _ = steady_velocity(sc, current)
+    v_off, _ = steady_velocity(base, current)
+    assert v_on == pytest.approx(brentq(law, -5, 5), rel=0.01)
+    assert abs(v_on) < 0.9 * abs(v_off)

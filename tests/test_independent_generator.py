@@ -198,6 +198,15 @@ def test_viscous_nonlinear_is_odd_and_grows_past_a_speed() -> None:
     assert abs(d[0]) < 0.01 and 0.1 < d[1] < 0.25 and d[2] == pytest.approx(-d[1])
 
 
+def test_viscous_sublinear_is_odd_and_rises_less_than_linearly() -> None:
+    p = joint_parameters("viscous_sublinear", 0)
+    v = np.array([0.01, 0.1, 1.0, -1.0])
+    d = (_friction(p, "viscous_sublinear", v) - _friction(p, None, v)) / K_LINK
+    assert 0.1 <= d[2] <= 0.16 and d[3] == pytest.approx(-d[2])
+    # concave: a tenth of the speed keeps far more than a tenth of the drag
+    assert d[1] > 0.15 * d[2] and d[0] > 0.15 * d[1]
+
+
 def test_presliding_builds_up_over_the_presliding_distance() -> None:
     p = joint_parameters("presliding", 0)
     x_ps = p["x_ps"]

@@ -38,6 +38,7 @@ VOCABULARY = [
     "inertia",
     "backemf",
     "viscous_nonlinear",
+    "viscous_sublinear",
     "presliding",
 ]
 
@@ -57,7 +58,10 @@ def _state(n: int = 4000, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def test_vocabulary_is_complete() -> None:
+    from firmware_py.diagnosis.candidates import VOCABULARY as DIAGNOSED
+
     assert set(VOCABULARY) <= set(TERM_TYPES)
+    assert set(DIAGNOSED) == set(VOCABULARY)
 
 
 @settings(max_examples=60, deadline=None)

@@ -34,6 +34,7 @@ VOCABULARY = (
     "inertia",
     "backemf",
     "viscous_nonlinear",
+    "viscous_sublinear",
     "presliding",
 )
 NEEDS_GRAVITY = ("load_friction",)
@@ -65,6 +66,13 @@ CONFUSABLE: dict[frozenset[str], str] = {
         {"inertia", "viscous"}
     ): "excite at several frequencies with the same speed amplitude",
     frozenset({"viscous_nonlinear", "viscous"}): "sweep constant speeds up to the fastest in use",
+    frozenset({"viscous_sublinear", "stribeck"}): "sweep log-spaced low speeds (0.005–0.5 rad/s)",
+    frozenset({"viscous_sublinear", "coulomb"}): "sweep log-spaced constant speeds (0.005–1 rad/s)",
+    frozenset({"viscous_sublinear", "viscous"}): "sweep log-spaced constant speeds (0.005–1 rad/s)",
+    frozenset({"viscous_sublinear", "presliding"}): (
+        "small-amplitude reversals, then log-spaced slow constant speeds (the film's friction is "
+        "a function of speed alone, pre-sliding of the distance since the reversal)"
+    ),
     frozenset({"cogging", "gravity"}): "move slowly over a full revolution of the motor",
     frozenset({"presliding", "stribeck"}): (
         "small-amplitude reversals (pre-sliding builds up with the distance since the reversal, "
@@ -167,10 +175,22 @@ def _viscous_nonlinear(searcher: Searcher) -> Prepared:
     return Prepared(t, n_hyper + 1, note)
 
 
+def _viscous_sublinear(searcher: Searcher) -> Prepared:
+    """|qd|^p·sign(qd), p < 1 searched: friction rising less than linearly with speed (a
+    lubricant film). One coefficient; a fit with a negative one (friction whose rise steepens)
+    is refused in the gate (``physical``)."""
+    t = make_term("viscous_sublinear")
+    lo, hi = t.hyper_bounds["power"]
+    searcher.search(t, "power", lo, hi, 8, log=False)
+    return Prepared(t, 1, f"power {t.hyper['power']:.2g} of |qd| (odd in qd)")
+
+
 def physical(effect: str, coefs: np.ndarray) -> str | None:
     """Why a fitted candidate is not the physical effect it is named after (None if it is)."""
     if effect == "viscous_nonlinear" and coefs.size and float(coefs[0]) < 0:
         return "friction falling with speed: that is not churning (Stribeck's shape, or another)"
+    if effect == "viscous_sublinear" and coefs.size and float(coefs[0]) < 0:
+        return "a friction rise that steepens with speed: not a lubricant film"
     if effect == "load_friction" and coefs.size and float(coefs[0]) < 0:
         return "friction falling with the load: not tooth friction"
     if effect == "stribeck" and coefs.size and float(coefs[0]) < 0:
@@ -267,6 +287,8 @@ def prepare(
         return _cogging(searcher, spectrum())
     if effect == "viscous_nonlinear":
         return _viscous_nonlinear(searcher)
+    if effect == "viscous_sublinear":
+        return _viscous_sublinear(searcher)
     if effect == "presliding":
         return _presliding(searcher)
     if effect == "temperature":

@@ -12,8 +12,9 @@ Conventions: q is the link angle [rad], positive lifts; the link hangs at ``zero
 Every effect parameter is a link-side torque in N·m (per rad/s for slopes) unless its name says
 otherwise (cogging amplitudes are at the motor). Effects: gravity, coulomb, viscous, stribeck,
 load_friction, gear_ripple, lifting_friction, gear_compliance, cogging, temperature,
-high_speed, nonlinear_viscous, friction_curve (see ``EFFECT_DEFAULTS``). ``Scenario.truth()``
-gives the true parameters; ``Rig`` is a lock-step test bench with a raw setpoint sender.
+high_speed, nonlinear_viscous, lubricant_film, friction_curve, presliding (see
+``EFFECT_DEFAULTS``). ``Scenario.truth()`` gives the true parameters; ``Rig`` is a lock-step
+test bench with a raw setpoint sender.
 The drive's state machine and its contract with the daemon are in ``drive``. A whole arm
 (``load_arm("jitri5")``: a URDF's coupled dynamics under one drive per joint, an obstacle, a
 payload change) runs on the same ``EmulatorNode``; see ``arm``.

@@ -151,6 +151,11 @@ class JointPhysics:
         self.nv_on = nv is not None
         self.nv_c2 = float(nv["quadratic_Nms2_rad2"]) if nv else 0.0
         self.nv_c3 = float(nv["cubic_Nms3_rad3"]) if nv else 0.0
+        film = e.get("lubricant_film")
+        self.film_on = film is not None
+        self.film_drag = float(film["drag_Nm"]) if film else 0.0
+        self.film_vref = float(film["reference_rad_s"]) if film else 1.0
+        self.film_power = 1.0 - float(film["thickness_exponent"]) if film else 1.0
         fcv = e.get("friction_curve")
         self.curve_on = fcv is not None
         self.curve = [float(x) for x in fcv["coefs_A"]] if fcv else [0.0, 0.0, 0.0, 0.0]
@@ -313,6 +318,10 @@ class JointPhysics:
         nv_on = self.nv_on
         nv_c2 = self.nv_c2 * kv
         nv_c3 = self.nv_c3 * kv
+        film_on = self.film_on
+        film_drag = self.film_drag * kv  # the film's viscosity thins with the grease
+        film_power = self.film_power
+        inv_vref = 1.0 / self.film_vref
         curve_on = self.curve_on
         c1, c2, c3, c4 = self.curve
         cx = self.curve_x_per_rad_s
@@ -450,6 +459,12 @@ class JointPhysics:
                 # odd powers only: |v|·v and v³ (v² would be even, not friction)
                 F += (nv_c2 * av + nv_c3 * v * v) * v
                 dF += 2.0 * nv_c2 * av + 3.0 * nv_c3 * v * v
+            if film_on and av > 0.0:
+                # (its slope, infinite at rest, capped below 1e-4·v_ref for the implicit step)
+                xf = av * inv_vref
+                extra = film_drag * xf**film_power
+                F += extra if v > 0.0 else -extra
+                dF += film_power * film_drag * max(xf, 1e-4) ** (film_power - 1.0) * inv_vref
             if curve_on:
                 x = av * cx
                 fc += csc * (((c1 * x + c2) * x + c3) * x + c4)

@@ -51,6 +51,10 @@ EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
     "high_speed": {"knee_rad_s": 0.55, "gain_Nm": 3.0, "exponent": 2.0},
     # grease shear growing faster than linear at every speed: c2·|v|·v + c3·v³ (odd in v)
     "nonlinear_viscous": {"quadratic_Nms2_rad2": 2.0, "cubic_Nms3_rad3": 0.0},
+    # a lubricant film in the gear (elastohydrodynamic): the film's thickness grows with speed
+    # as (v/v_ref)^thickness_exponent (Hamrock–Dowson: 0.67), its shear stress is viscosity ×
+    # speed / thickness, so the drag is drag_Nm·(|v|/v_ref)^(1 − thickness_exponent), odd in v
+    "lubricant_film": {"drag_Nm": 2.0, "reference_rad_s": 1.0, "thickness_exponent": 0.67},
     # a measured friction current vs speed (seed 000 eq. 18): I = p1·x³ + p2·x² + p3·x + p4,
     # x = |link speed in r/min| / speed_unit_rpm; torque = Kt·N·I·scale_dir·sign(v)
     "friction_curve": {

@@ -103,6 +103,10 @@ def _viscous_nonlinear(t: Term, x: _Ctx) -> str:
     return "(0 + " + " + ".join(parts) + ")"
 
 
+def _viscous_sublinear(t: Term, x: _Ctx) -> str:
+    return f"({_c(t, 0)} * abs(qd) ** {lit(t.hyper['power'])} * {x.sign()})"
+
+
 def _stribeck(t: Term, x: _Ctx) -> str:
     h = t.hyper
     sg = x.sign()
@@ -167,6 +171,7 @@ TEMPLATES: dict[str, Template] = {
     "viscous": _speed_poly,
     "speed_poly": _speed_poly,
     "viscous_nonlinear": _viscous_nonlinear,
+    "viscous_sublinear": _viscous_sublinear,
     "stribeck": _stribeck,
     "load_friction": _load_friction,
     "coulomb_gravity_poly": _coulomb_gravity_poly,

@@ -280,6 +280,31 @@ class ViscousNonlinear(SpeedPolynomial):
 
 
 @dataclass
+class ViscousSublinear(Term):
+    """c·|qd|^p·sign(qd) with 0 < p < 1: friction rising less than linearly with speed. In a
+    lubricated contact (gear teeth, bearings) the film thickens with speed (film thickness
+    ∝ speed^0.67 in elastohydrodynamic theory), so the shear stress, ∝ speed / thickness,
+    grows as a power below 1; Olsson et al.'s general static friction model writes it
+    Fv·|v|^δv. The power is searched. Beside viscous, the pair spans concave friction curves."""
+
+    effect: ClassVar[str] = "viscous_sublinear"
+    signature: ClassVar[Signature] = Signature("qd")
+    default_hyper: ClassVar[dict[str, float]] = {"power": 0.5}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"power": (0.2, 0.9)}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("sublinear_A",)
+
+    def regressors(self, s: State) -> np.ndarray:
+        qd = _qd(s)
+        return (np.abs(qd) ** self.hyper["power"] * friction_sign(qd))[:, None]
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        return float(self.coefs[0] * abs(qd) ** self.hyper["power"] * sgn(qd))
+
+
+@dataclass
 class Stribeck(Term):
     """Extra friction near zero speed: ΔF·exp(−|qd/vs|^α)·sign(qd); vs is searched."""
 
@@ -665,6 +690,7 @@ TERM_TYPES: dict[str, type[Term]] = {
         Coulomb,
         Viscous,
         ViscousNonlinear,
+        ViscousSublinear,
         SpeedPolynomial,
         Stribeck,
         LoadFriction,

@@ -33,6 +33,7 @@ EFFECTS: tuple[str, ...] = (
     "temperature",
     "backemf",
     "viscous_nonlinear",
+    "viscous_sublinear",
     "presliding",
 )
 # Always present physically; "hidden" means left out of the base model.
@@ -274,6 +275,11 @@ def joint_parameters(hidden: str | None, seed: int) -> dict[str, float]:
         p["vnl_cubic"] = float(e.integers(0, 2))  # 1: c·v³, 0: c·|v|·v
         extra = e.uniform(0.12, 0.2) * K_LINK  # added torque at 1.75 rad/s
         p["vnl_c"] = extra / (1.75**3 if p["vnl_cubic"] else 1.75**2)
+    elif hidden == "viscous_sublinear":
+        # a lubricant film in the gear: shear ∝ speed / film thickness, the film thickening
+        # with speed, so the film's drag grows as speed^n with n below 1
+        p["film_n"] = e.uniform(0.4, 0.7)
+        p["film_c"] = e.uniform(0.1, 0.16) * K_LINK  # its drag at 1 rad/s [N·m]
     elif hidden == "presliding":
         p["x_ps"] = e.uniform(0.0012, 0.004)  # Dahl: Fc/sigma0 [rad]
     return p
@@ -326,6 +332,8 @@ def truth_of(hidden: str | None, p: dict[str, float]) -> dict[str, float | str]:
             form="v^3" if p["vnl_cubic"] else "|v|*v",
             coefficient_A=p["vnl_c"] / K_LINK,
         )
+    elif hidden == "viscous_sublinear":
+        t.update(form="c*|v|^n*sign(v)", n=p["film_n"], coefficient_A=p["film_c"] / K_LINK)
     elif hidden == "presliding":
         t.update(
             model="Dahl dF/dx = sigma0*(1 - F/Fc*sign(dx))",
@@ -404,6 +412,8 @@ def law(
         f = f + p["mu"] * np.abs(tau_g + p["J_link"] * a) * s
     if hidden == "viscous_nonlinear":
         f = f + p["vnl_c"] * (v**3 if p["vnl_cubic"] else np.abs(v) * v)
+    if hidden == "viscous_sublinear":
+        f = f + p["film_c"] * np.abs(v) ** p["film_n"] * s
     tau = p["J"] * a + tau_g + f
     if hidden == "cogging":
         theta = -GEAR * phi + p["theta_zero"]  # motor angle: own zero, reversed by the gear
