@@ -44,7 +44,7 @@ def test_python_m_runs_a_subcommand(tmp_path: Path) -> None:
 def test_fw_lint_without_arguments_checks_the_bundled_dbc(tmp_path: Path) -> None:
     r = run(sys.executable, "-m", "firmware_py.tools.fw_lint", cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.splitlines() == [f"{DEFAULT_DBC}: OK: 105 messages, 503 signals, joints 1-16"]
+    assert r.stdout.splitlines() == [f"{DEFAULT_DBC}: OK: 121 messages, 567 signals, joints 1-16"]
 
 
 def test_pyproject_version_is_the_package_version() -> None:
@@ -115,7 +115,7 @@ def test_wheel_in_a_fresh_venv_runs_the_first_commands(installed: Path, tmp_path
     assert not dbc.is_symlink() and dbc.read_text() == DEFAULT_DBC.read_text()
     r = cmd("fw-lint")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.splitlines() == [f"{dbc}: OK: 105 messages, 503 signals, joints 1-16"]
+    assert r.stdout.splitlines() == [f"{dbc}: OK: 121 messages, 567 signals, joints 1-16"]
     argv = ["identify", "speed-sweep", "--sim", "--scenario", "jitri_link"]
     r = cmd("firmware-py", *argv, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr

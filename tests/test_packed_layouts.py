@@ -198,8 +198,8 @@ def test_plan_six_joints_at_1khz_fits_classic_packed_and_fd_but_not_separate() -
     base = ("--joints", "6", "--rate", "1000", "--status-hz", "10", "--bitrate", "1000000")
     sep, packed, fd = (_plan(*base, "--layout", x)[0] for x in ("separate", "packed", "fd"))
     assert sep["worst_load"] > 2.0
-    assert 0.9 < packed["worst_load"] < 1.0 and packed["frames_per_s"] == 8060
-    assert fd["worst_load"] < 0.7 and fd["frames_per_s"] == 7060
+    assert 0.9 < packed["worst_load"] < 1.0 and packed["frames_per_s"] == 8120
+    assert fd["worst_load"] < 0.7 and fd["frames_per_s"] == 7120
     assert fd["expected_load"] < fd["worst_load"] and packed["expected_load"] < 0.9
     # the daemon's own start-up check agrees with the tool
     cfg = make_config(SIX, layout="packed", bitrate=1_000_000, status_hz=10.0, limits=LIMITS)
@@ -281,7 +281,8 @@ def test_bus_tables_must_cover_every_joint_once_and_each_bus_is_checked(tmp_path
             "layout": "packed",
         }
     )
-    assert [len(r.rows) for _, r, _ in ok.bus_loads()] == [1 + 2 + 2, 2 + 4 + 4]
+    # per bus: its setpoint groups, Feedback, Status and Bridge per joint
+    assert [len(r.rows) for _, r, _ in ok.bus_loads()] == [1 + 2 + 2 + 2, 2 + 4 + 4 + 4]
 
 
 # --- the raw SocketCAN path's frame bytes (issue 11) -----------------------------------------

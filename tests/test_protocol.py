@@ -33,8 +33,9 @@ def test_dbc_loads_strictly_without_warnings() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         db = cantools.database.load_file(str(ROOT / "dbc" / "firmware_py.dbc"), strict=True)
-    # EStop, Sync; 5 per joint; the packed layouts: Feedback per joint, 6 groups, SetpointAll
-    assert len(db.messages) == 2 + 5 * 16 + 16 + 6 + 1
+    # EStop, Sync; 6 per joint (Bridge the sixth); the packed layouts: Feedback per joint,
+    # 6 groups, SetpointAll
+    assert len(db.messages) == 2 + 6 * 16 + 16 + 6 + 1
 
 
 def test_packaged_dbc_is_the_committed_one() -> None:

@@ -49,9 +49,9 @@ from firmware_py.protocol import (
 )
 from firmware_py.protocol.control_socket import SocketDirError, socket_path
 from firmware_py.sim import LockStep
-from firmware_py.sim.experiments import acceptance_setup, off_fall
+from firmware_py.sim.experiments import acceptance_setup, motor_data, off_fall
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
-from firmware_py.sim.safety_bench import stuck_run
+from firmware_py.sim.safety_bench import DRAG_MRAD, SLOW_SPEEDS, drag_run, stuck_run
 
 CODEC = default_codec()
 LIMITS = JointLimits(velocity=8.0, current=5.0)
@@ -161,7 +161,11 @@ def test_a_frozen_joint_at_rest_or_held_by_a_hand_is_no_stuck_encoder(setup: tup
         assert sim.loop.table.joints[1].frozen > 2000
         assert sim.loop.safety.latched is None
     assert off_fall(setup).result.loop.safety.trips == []  # a hand holds the arm in off mode
+    # a slow shove: unseen by this check (the current meets its command), seen by the
+    # back-EMF check once the daemon has the motor's data
     assert stuck_run(setup, 0, True, 12.0)["trip"] == "none"
+    slow = stuck_run(setup, 0, True, 12.0, motor=True)
+    assert slow["trip"] == "ENCODER_STUCK" and slow["braked"], slow
     with _running(setup) as sim:
         sim.emulator.stick_encoder(1)
         sim.emulator.set_hand(1, HandScript([Push(0.0, 0.25, 40.0)]))
@@ -169,6 +173,57 @@ def test_a_frozen_joint_at_rest_or_held_by_a_hand_is_no_stuck_encoder(setup: tup
         trip = sim.loop.safety.latched
     assert trip is not None and trip.reason is EStopReason.ENCODER_STUCK
     assert "joint 1: the encoder read q = 0.99" in trip.detail and "commanded" in trip.detail
+
+
+# --- a stuck encoder at low speed: the back-EMF of the Bridge frame ----------------------------
+@pytest.mark.parametrize("sign", [-1.0, 1.0])
+@pytest.mark.parametrize("peak", SLOW_SPEEDS)
+def test_a_stuck_encoder_at_low_speed_is_seen_by_the_back_emf(
+    setup: tuple, peak: float, sign: float
+) -> None:
+    """Below the bridge's saturation the current meets its command, so only the motor's
+    back-EMF shows the motion: the encoder sticks while the arm is held at 1 rad, a hand drags
+    the joint 0.2 rad down or up with a peak speed of 0.15 to 1.8 rad/s; the Bridge frame's
+    V − R·i says the motor turns while every encoder frame repeats its position: e-stop
+    ENCODER_STUCK, the drive brakes, the joint stopped long before the drag's end. The same
+    drag with a healthy encoder reaches its speed and trips nothing."""
+    r = drag_run(setup, peak, True, sign=sign)
+    assert r["trip"] == "ENCODER_STUCK", r
+    assert "back-EMF" in r["detail"] and "says the motor turns at" in r["detail"], r
+    assert r["braked"], r
+    assert r["moved_mrad"] < DRAG_MRAD / 2, r
+    healthy = drag_run(setup, peak, False, sign=sign)
+    assert healthy["trip"] == "none", healthy
+    assert healthy["peak_qd"] > 0.8 * peak and healthy["moved_mrad"] > 0.8 * DRAG_MRAD, healthy
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_healthy_joints_never_trip_the_back_emf_check(setup: tuple, noisy: bool) -> None:
+    """No false alarm: at rest (every encoder frame repeats the last, so the check judges each
+    Bridge frame), also with the encoder stuck at rest (the motor does not turn), slow and fast
+    drags and the 40 N·m shove, with ideal or noisy sensors (Hall noise 30 mA, offset 50 mA,
+    gain +3 %) and the data sheet's R 10 % off either way."""
+    sc, model = setup
+    if noisy:
+        sc = sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.05, hall_gain_error=0.03)
+    for r_scale in (0.9, 1.1):
+        motor = motor_data(sc)
+        motor["resistance_ohm"] *= r_scale
+        cfg = make_config((1,), limits=LIMITS, motor=motor)
+        ctl = CompensationController({1: model}, Mode.GRAVITY)
+        with LockStep(sc.replace_joint(q_init_rad=1.0), ctl, config=cfg) as sim:
+            sim.run(1.0)
+            j = sim.loop.table.joints[1]
+            assert j.bridge_still and 1 in sim.loop.safety.emf_last  # judged at rest
+            sim.emulator.stick_encoder(1)
+            sim.run(1.0)
+            assert sim.loop.safety.latched is None, sim.loop.safety.latched
+        for v in (0.15, 1.0, 2.5):
+            for sign in (-1.0, 1.0):
+                r = drag_run((sc, model), v, False, r_scale=r_scale, sign=sign)
+                assert r["trip"] == "none", (v, sign, r)
+    shove = stuck_run((sc, model), 0, False, motor=True)
+    assert shove["trip"] == "none" and shove["peak_qd"] > 2.0, shove
 
 
 # --- 1. model and config validation at load --------------------------------------------------

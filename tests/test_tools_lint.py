@@ -47,13 +47,13 @@ def test_project_dbc_is_ok() -> None:
     )
     assert r.returncode == 0, r.stdout
     assert r.stdout.splitlines() == [
-        f"{ROOT / 'dbc' / 'firmware_py.dbc'}: OK: 105 messages, 503 signals, joints 1-16"
+        f"{ROOT / 'dbc' / 'firmware_py.dbc'}: OK: 121 messages, 567 signals, joints 1-16"
     ]
 
 
 def test_generated_two_joint_dbc_is_ok(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc, lines = lint(tmp_path, BASE, capsys)
-    assert rc == 0 and lines[0].endswith("OK: 16 messages, 99 signals, joints 1-2")
+    assert rc == 0 and lines[0].endswith("OK: 18 messages, 107 signals, joints 1-2")
 
 
 CASES = {

@@ -145,6 +145,7 @@ def _load_rates(sc: Scenario, nodes: list[int]) -> list[FrameRate]:
             (FrameKind.ENCODER, fb),
             (FrameKind.CURRENT, fb),
             (FrameKind.STATUS, sc.drive.status_hz),
+            (FrameKind.BRIDGE, sc.drive.status_hz),  # with every periodic Status
         ):
             lay = codec.layout(kind, n)
             rates.append(FrameRate(lay.name, lay.frame_id, lay.dlc, hz))

@@ -182,6 +182,12 @@ def run(args: argparse.Namespace) -> int:
                     print(f"warning: {w}", file=sys.stderr)
         for line in cfg.defaulted:
             say(f"default: {line}")
+        blind = [j.node for j in cfg.joints if not j.has_motor_data]
+        if blind:
+            say(
+                f"note: joint {', '.join(map(str, blind))}: no resistance_ohm, kb_Vs_rad and "
+                "gear_ratio: a stuck encoder is seen only while the bridge saturates (fast)"
+            )
         models = load_models(cfg, cfg.model)
         check_models(cfg, models, cfg.model)
         controller = (

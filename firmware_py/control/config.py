@@ -82,6 +82,21 @@ class JointConfig:
     kt_Nm_A: float | None = None
     gear_ratio: float | None = None
     rotor_inertia_kgm2: float = 0.0
+    # the motor's winding resistance (at resistance_ref_C) and back-EMF constant, from its data
+    # sheet: the stuck-encoder check's back-EMF speed (V − R·i)/(Kb·N) needs them and
+    # gear_ratio; without them a stuck encoder is seen only when the bridge saturates
+    resistance_ohm: float | None = None
+    kb_Vs_rad: float | None = None
+    resistance_ref_C: float = 25.0
+
+    @property
+    def has_motor_data(self) -> bool:
+        """R, Kb and N are given: the back-EMF stuck-encoder check runs for this joint."""
+        return (
+            self.resistance_ohm is not None
+            and self.kb_Vs_rad is not None
+            and self.gear_ratio is not None
+        )
 
     @property
     def kt_link(self) -> float:
@@ -250,6 +265,12 @@ class RobotConfig:
                 )
             if lim.current > 30.0:
                 raise ConfigError(f"{where}: joint {j.node}: current limit above the DBC's 30 A")
+            for name in ("resistance_ohm", "kb_Vs_rad", "gear_ratio"):
+                v = getattr(j, name)
+                if v is not None and not (v > 0 and math.isfinite(v)):
+                    raise ConfigError(f"{where}: joint {j.node}: {name} = {v} must be > 0")
+            if not math.isfinite(j.resistance_ref_C):
+                raise ConfigError(f"{where}: joint {j.node}: resistance_ref_C must be finite")
             if self.arm is not None:
                 for name in ("kt_Nm_A", "gear_ratio"):
                     v = getattr(j, name)
@@ -379,7 +400,14 @@ def config_from_dict(
         jw = f"{where}: joints[{i}]"
         if not isinstance(j, dict) or "node" not in j:
             raise ConfigError(f"{jw}: needs node = <1..16>")
-        drive = {"kt_Nm_A", "gear_ratio", "rotor_inertia_kgm2"}
+        drive = {
+            "kt_Nm_A",
+            "gear_ratio",
+            "rotor_inertia_kgm2",
+            "resistance_ohm",
+            "kb_Vs_rad",
+            "resistance_ref_C",
+        }
         extra = sorted(set(j) - {"node", "limits", "name"} - drive)
         if extra:
             raise ConfigError(f"{jw}: unknown keys {extra}")
@@ -508,8 +536,10 @@ def load_config(path: str | Path) -> RobotConfig:
 
 
 def make_config(nodes: tuple[int, ...] = (1,), **kw: Any) -> RobotConfig:
-    """A config for tests and the demo: default limits unless given."""
+    """A config for tests and the demo: default limits unless given; ``motor`` (a mapping of
+    JointConfig's drive fields, e.g. resistance_ohm, kb_Vs_rad, gear_ratio) for every joint."""
     limits = kw.pop("limits", JointLimits())
-    cfg = RobotConfig(joints=tuple(JointConfig(n, limits) for n in nodes), **kw)
+    motor = dict(kw.pop("motor", None) or {})
+    cfg = RobotConfig(joints=tuple(JointConfig(n, limits, **motor) for n in nodes), **kw)
     cfg.validate()
     return cfg

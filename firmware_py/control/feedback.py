@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from firmware_py.control.ingest import COUNTER_MODULO, IngestFn, compile_ingest
+from firmware_py.control.ingest import COMPILED, COUNTER_MODULO, IngestFn, compile_ingest
 from firmware_py.protocol import (
     Codec,
     DriveState,
@@ -77,6 +77,18 @@ class JointFeedback:
     # consecutive encoder frames (counter steps) whose position was the very same as the one
     # before: a joint at rest, or a stuck encoder (the safety checks tell them apart)
     frozen: int = 0
+    encoder_steps: int = 0  # encoder frames (counter steps) since the start
+    # the latest Bridge frame: mean bridge voltage and Hall current over the drive's heartbeat
+    # period; ``bridge_still``: every encoder frame of that period repeated the position
+    # before it (the encoder shows no motion at all while the drive measured V and i)
+    bridge_voltage: float = math.nan  # V
+    bridge_current: float = math.nan  # A
+    bridge_counter: int = -1
+    bridge_cycle: int = NEVER
+    bridge_new: bool = False  # set by a Bridge frame, cleared by the safety check
+    bridge_still: bool = False
+    bridge_window: int = 0  # encoder frames in the Bridge frame's period
+    bridge_steps_at: int = -1  # encoder_steps at the previous Bridge frame
 
     @property
     def seen(self) -> bool:
@@ -122,7 +134,7 @@ class FeedbackTable:
         if self.compiled:
             for lay in self.codec.by_id.values():
                 j = self.joints.get(lay.node)
-                if j is not None and lay.kind in COUNTER_MODULO:
+                if j is not None and lay.kind in COMPILED:
                     fn = compile_ingest(self, lay, j, NEVER)
                     if fn is not None:
                         self._fast[lay.frame_id] = fn
@@ -177,7 +189,7 @@ class FeedbackTable:
             return
         j = self.joints.get(node)
         if j is None:
-            if kind in (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.STATUS):
+            if kind in (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.STATUS, FrameKind.BRIDGE):
                 self.other_nodes += 1
             else:
                 self.ignored_kinds += 1
@@ -204,6 +216,8 @@ class FeedbackTable:
             j.current_cycle = cycle
         elif kind is FrameKind.STATUS:
             self._status(j, v, cycle)
+        elif kind is FrameKind.BRIDGE:
+            self._bridge(j, v, cycle)
         else:
             self.ignored_kinds += 1
 
@@ -217,6 +231,7 @@ class FeedbackTable:
             if (r := abs(qd - j.qd) / dt) > j.qd_rate:
                 j.qd_rate = r
             j.frozen = j.frozen + step if q == j.q else 0
+        j.encoder_steps += step
         j.q = q
         j.qd = qd
 
@@ -238,6 +253,22 @@ class FeedbackTable:
             j.skipped += step - 1
         setattr(j, attr, counter)
         return step
+
+    def _bridge(self, j: JointFeedback, v: dict[str, float], cycle: int) -> None:
+        """A Bridge frame: its means, and whether the encoder stood still through its period
+        (the encoder frames since the previous Bridge frame all repeated their position)."""
+        if not self._advance(
+            j, "bridge_counter", int(v["counter"]), COUNTER_MODULO[FrameKind.BRIDGE]
+        ):
+            return
+        j.bridge_voltage = v["voltage"]
+        j.bridge_current = v["current"]
+        window = j.encoder_steps - j.bridge_steps_at if j.bridge_steps_at >= 0 else 0
+        j.bridge_window = window
+        j.bridge_still = window > 0 and j.frozen >= window
+        j.bridge_steps_at = j.encoder_steps
+        j.bridge_cycle = cycle
+        j.bridge_new = True
 
     def _status(self, j: JointFeedback, v: dict[str, float], cycle: int) -> None:
         try:

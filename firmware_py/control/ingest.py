@@ -24,7 +24,14 @@ if TYPE_CHECKING:
 IngestFn = Callable[[bytes | bytearray, int], bool]
 
 # the alive counter's modulo per feedback kind (the generic path uses the same table)
-COUNTER_MODULO = {FrameKind.ENCODER: 256, FrameKind.CURRENT: 256, FrameKind.FEEDBACK: 16}
+COUNTER_MODULO = {
+    FrameKind.ENCODER: 256,
+    FrameKind.CURRENT: 256,
+    FrameKind.FEEDBACK: 16,
+    FrameKind.BRIDGE: 256,
+}
+# kinds the compiled ingest knows (a Bridge frame, a few per second, takes the generic path)
+COMPILED = (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.FEEDBACK)
 
 # what each kind stores, after the counter advanced: (signal, slot) pairs
 _STORE = {
@@ -43,7 +50,7 @@ def compile_ingest(
     """The fast ingest of one feedback ID for ``joint``, or None when the layout is not one
     this compiler knows (the generic path then takes every frame of it)."""
     kind = layout.kind
-    if kind not in COUNTER_MODULO or layout.crc_byte is None:
+    if kind not in COMPILED or layout.crc_byte is None:
         return None
     names = {s.name for s in layout.signals}
     need = {"counter", "crc"} | ({"position", "velocity"} if kind != FrameKind.CURRENT else set())
@@ -111,6 +118,7 @@ def compile_ingest(
             "        if r > j.qd_rate:",
             "            j.qd_rate = r",
             "        j.frozen = j.frozen + step if s_position == j.q else 0",
+            "    j.encoder_steps += step",
             "    j.q = s_position",
             "    j.qd = s_velocity",
         ]

@@ -284,6 +284,11 @@ class ControlLoop:
         """The stuck-encoder check on the current sent last cycle (what the drive's latest
         measurement answers); True when it tripped now."""
         joints = self.table.joints
+        if self.safety.emf_plan:  # the back-EMF check, at each joint's new Bridge frame
+            trip = self.safety.check_emf(self.cycle_index, joints)
+            if trip is not None:
+                self._on_trip(trip)
+                return True
         sent = {
             n: self.last_cmd[n]
             for n in self.nodes

@@ -34,6 +34,19 @@ PASSIVE = (DriveState.TIMEOUT, DriveState.ESTOP, DriveState.FAULT)  # latched in
 # row, with the position frozen: the encoder does not show a motion the motor makes.
 STUCK_MARGIN = 0.1
 STUCK_S = 0.02
+# The same fault at any speed, from the Bridge frame: over a heartbeat period the drive's mean
+# bridge voltage V and Hall current i give the back-EMF V − R·i = Kb·N·q̇ (the mean of L·di/dt
+# over a period is a fraction of a volt). While every encoder frame of that period repeated its
+# position (the encoder says q̇ = 0), a back-EMF beyond the band says the motor turns. The band:
+# EMF_V0 (the drive's voltage error: dead time, sampling, L·di/dt), EMF_R_TOL of R·i (the
+# winding resistance's tolerance; EMF_R_TOL_NO_T when no temperature is reported, as in the
+# packed layouts) and R × STUCK_MARGIN × the current limit (Hall offset and gain). R follows
+# the reported winding temperature with copper's coefficient. EMF_PERIODS in a row trip.
+EMF_V0 = 0.5
+EMF_R_TOL = 0.15
+EMF_R_TOL_NO_T = 0.4
+EMF_PERIODS = 2
+COPPER_ALPHA_PER_K = 0.0039
 
 
 @dataclass(frozen=True)
@@ -56,6 +69,7 @@ class Safety:
     slewed: Counter[int] = field(default_factory=Counter)
     nonfinite: Counter[int] = field(default_factory=Counter)
     stuck: Counter[int] = field(default_factory=Counter)  # node -> cycles frozen, current off
+    emf: Counter[int] = field(default_factory=Counter)  # node -> Bridge periods still, EMF off
 
     def __post_init__(self) -> None:
         self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
@@ -70,6 +84,19 @@ class Safety:
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
         self.stuck_cycles = max(1, round(STUCK_S * self.config.rate_hz))
+        # per joint with motor data, for the back-EMF check: node -> (R0, T_ref, Kb·N, the
+        # current limit)
+        self.emf_plan: dict[int, tuple[float, float, float, float]] = {
+            j.node: (
+                float(j.resistance_ohm),  # type: ignore[arg-type]
+                j.resistance_ref_C,
+                float(j.kb_Vs_rad) * float(j.gear_ratio),  # type: ignore[arg-type]
+                j.limits.current,
+            )
+            for j in self.config.joints
+            if j.has_motor_data
+        }
+        self.emf_last: dict[int, tuple[float, float, float]] = {}  # node -> (emf, band, R)
 
     # --- the latch ------------------------------------------------------------------------
     def trip(self, cycle: int, reason: EStopReason, detail: str, source: int = 0) -> bool:
@@ -89,6 +116,7 @@ class Safety:
         for n in self.prev:
             self.prev[n] = 0.0
         self.stuck.clear()
+        self.emf.clear()
 
     @property
     def estopped(self) -> bool:
@@ -228,6 +256,46 @@ class Safety:
                     f"commanded ({off:+.3f} A, beyond {band:.3f} A) for {self.stuck[node]} "
                     "cycles: at a standstill a drive delivers its command, so the motor turns "
                     "and the encoder does not show it",
+                )
+        return self.latched if self.latched is not before else None
+
+    def emf_band(self, node: int, current: float, temp: float) -> tuple[float, float]:
+        """(R, band): the winding resistance at ``temp`` and how far V − R·i may stray from 0
+        at a standstill with ``current`` flowing [V]."""
+        r0, t_ref, _, i_lim = self.emf_plan[node]
+        known = math.isfinite(temp)
+        r = r0 * (1.0 + COPPER_ALPHA_PER_K * (temp - t_ref)) if known else r0
+        tol = EMF_R_TOL if known else EMF_R_TOL_NO_T
+        return r, EMF_V0 + tol * r * abs(current) + r * STUCK_MARGIN * i_lim
+
+    def check_emf(self, cycle: int, fb: Mapping[int, JointFeedback]) -> Trip | None:
+        """Each cycle while running: for every new Bridge frame of a joint with motor data,
+        the back-EMF V − R·i of its period against the encoder; a motor that turns (EMF beyond
+        the band) while every encoder frame of the period repeated its position, for
+        EMF_PERIODS periods in a row, is an e-stop ENCODER_STUCK. Works at any speed, also
+        where the current still meets its command (slow motion: the other check is blind)."""
+        before = self.latched
+        for node, (_, _, kbn, _) in self.emf_plan.items():
+            j = fb[node]
+            if not j.bridge_new:
+                continue
+            j.bridge_new = False
+            r, band = self.emf_band(node, j.bridge_current, j.temp)
+            emf = j.bridge_voltage - r * j.bridge_current
+            self.emf_last[node] = (emf, band, r)
+            if not (j.bridge_still and abs(emf) > band):  # (NaN: no evidence)
+                self.emf[node] = 0
+                continue
+            self.emf[node] += 1
+            if self.emf[node] >= EMF_PERIODS:
+                self.trip(
+                    cycle,
+                    EStopReason.ENCODER_STUCK,
+                    f"joint {node}: the encoder read q = {j.q:.6f} rad unchanged for {j.frozen} "
+                    f"frames while the back-EMF V − R·i = {j.bridge_voltage:.3f} V − "
+                    f"{r:.3f} Ω × {j.bridge_current:.3f} A = {emf:+.3f} V (beyond {band:.3f} V) "
+                    f"says the motor turns at {emf / kbn:+.3f} rad/s, for {self.emf[node]} "
+                    "Bridge periods: the encoder does not show the motion",
                 )
         return self.latched if self.latched is not before else None
 

@@ -268,6 +268,11 @@ class ArmPhysics:
         )
         self.acc_i_meas = np.zeros(n)
         self.acc_n = np.zeros(n, dtype=np.int64)
+        # Bridge frame accumulators: the bridge voltage sampled once a chunk (≤ 1 ms, as a
+        # drive samples its duty cycle) and the Hall current of every sub-step
+        self.acc_u_bridge = np.zeros(n)
+        self.acc_i_bridge = np.zeros(n)
+        self.acc_n_bridge = np.zeros(n, dtype=np.int64)
         self.saturated_substeps = np.zeros(n, dtype=np.int64)
         self.contact_force_N = 0.0
         self.contact_first_substep: int | None = None
@@ -427,6 +432,16 @@ class ArmPhysics:
         self.acc_i_meas[k] = 0.0
         self.acc_n[k] = 0
         return m
+
+    def take_bridge_means(self, k: int) -> tuple[float, float]:
+        """Joint k's mean bridge voltage [V] and Hall current [A] since the last call."""
+        n = int(self.acc_n_bridge[k])
+        if n == 0:
+            return float(self.voltage[k]), float(self.i_meas[k])
+        out = (float(self.acc_u_bridge[k] / n), float(self.acc_i_bridge[k] / n))
+        self.acc_u_bridge[k] = self.acc_i_bridge[k] = 0.0
+        self.acc_n_bridge[k] = 0
+        return out
 
     def position_measured(self, k: int) -> float:
         c = self.cnt_per_rad[k]
@@ -615,11 +630,14 @@ class ArmPhysics:
                 flags,
             )
             f_max = max(f_max, fo)
+            self.acc_u_bridge += m * S[K.S_U]
             done += m
         self.contact_force_N = f_max
         S[K.S_INTEG] *= bridge_a == BRIDGE_CURRENT
         self.acc_i_meas += S[K.S_ACCIM]
         self.acc_n += n
+        self.acc_i_bridge += S[K.S_ACCIM]
+        self.acc_n_bridge += n
         self.saturated_substeps += S[K.S_NSAT].astype(np.int64)
         self.substep += n
         if f_max > 0.0 and self.contact_first_substep is None:
@@ -659,6 +677,9 @@ class ArmJointView:
 
     def take_mean_current(self) -> float:
         return self.arm.take_mean_current(self.k)
+
+    def take_bridge_means(self) -> tuple[float, float]:
+        return self.arm.take_bridge_means(self.k)
 
     def set_hand(self, fn: HandFn | None, t0: float) -> None:
         self.arm.set_hand(self.k, fn, t0)

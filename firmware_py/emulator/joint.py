@@ -61,6 +61,7 @@ class EmulatedJoint:
         )
         self.encoder_counter = 0
         self.current_counter = 0
+        self.bridge_counter = 0
         self.status_hz = scenario.drive.status_hz
         self._fb_cfg: tuple[float, bool] = (-1.0, False)
         self._fb_k = 0
@@ -75,6 +76,8 @@ class EmulatedJoint:
         self._enc = FramePacker(codec, FrameKind.ENCODER, node)
         self._cur = FramePacker(codec, FrameKind.CURRENT, node)
         self._sta = FramePacker(codec, FrameKind.STATUS, node)
+        self._br = FramePacker(codec, FrameKind.BRIDGE, node)
+        self._br_counter_mask = codec.counter_mask(FrameKind.BRIDGE, node)
         self._fb = FramePacker(codec, FrameKind.FEEDBACK, node)
         self._fd = layout == "fd"  # feedback as CAN FD frames with bit-rate switch
         for p, names in (
@@ -82,6 +85,7 @@ class EmulatedJoint:
             (self._enc, ("position", "velocity", "counter")),
             (self._cur, ("current", "bus_voltage", "temperature", "counter")),
             (self._sta, STATUS_SIGNALS),
+            (self._br, ("voltage", "current", "counter")),
         ):
             if p.names != names:  # the packers are positional: the DBC must not have moved
                 raise ValueError(f"DBC frame 0x{p.frame_id:03X} has signals {p.names}")
@@ -201,6 +205,13 @@ class EmulatedJoint:
         )
         d.changed = False
 
+    def queue_bridge(self, now: int) -> None:
+        """The mean bridge voltage and Hall current since the last Bridge frame: what the
+        drive applied and measured, from which V − R·i gives the back-EMF."""
+        self.bridge_counter = (self.bridge_counter + 1) & self._br_counter_mask
+        u, i = self.physics.take_bridge_means()
+        self._queue(now, self._br, u, i, self.bridge_counter)
+
     def after_input(self, now: int) -> None:
         """After a frame: a state change is announced at once, and the schedule follows."""
         self._now = now
@@ -237,6 +248,7 @@ class EmulatedJoint:
             self.next_feedback = max(now + 1, round(self._fb_k * f / d.feedback_hz))
         if self.next_status is not None and now >= self.next_status:
             self.queue_status(now)
+            self.queue_bridge(now)
             sp = max(1, round(f / self.status_hz)) if self.status_hz > 0 else 0
             self.next_status = now + sp if sp else None
         elif d.changed:

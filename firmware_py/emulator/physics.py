@@ -73,6 +73,11 @@ class JointPhysics:
         self.acc_i_meas = 0.0
         self.acc_n = 0
         self.saturated_substeps = 0  # sub-steps with the bridge voltage at the bus limit
+        # Bridge frame accumulators (sums of the bridge voltage and the Hall samples since the
+        # last Bridge frame: the drive knows the voltage it applies, duty times bus voltage)
+        self.acc_u_bridge = 0.0
+        self.acc_i_bridge = 0.0
+        self.acc_n_bridge = 0
         # a stuck encoder (a slipped coupling, a read-out that keeps its last value): the
         # drive reads this position whatever the motor does; None while the encoder works
         self.encoder_stuck_at: float | None = None
@@ -336,6 +341,7 @@ class JointPhysics:
         u = self.voltage
         im = self.i_meas
         acc_im = 0.0
+        acc_u = 0.0
         acc_i2 = 0.0
         n_sat = 0
         F = 0.0
@@ -379,6 +385,7 @@ class JointPhysics:
             else:
                 u = 0.0
                 i = 0.0
+            acc_u += u
             acc_i2 += i * i
             # --- torques at the link, other than friction
             tau = ktn * i
@@ -517,6 +524,9 @@ class JointPhysics:
         self.z_pre = z
         self.acc_i_meas += acc_im
         self.acc_n += n
+        self.acc_u_bridge += acc_u
+        self.acc_i_bridge += acc_im
+        self.acc_n_bridge += n
         self.saturated_substeps += n_sat
         # winding heat: C·dT/dt = i²·R − (T − T_amb)/R_th, over the chunk
         tn = n * dt
@@ -534,6 +544,16 @@ class JointPhysics:
             return self.encoder_stuck_at
         cnt = self.p.encoder_cpr * self.p.gear_ratio / (2.0 * math.pi)
         return math.floor(self.qm * cnt) / cnt
+
+    def take_bridge_means(self) -> tuple[float, float]:
+        """Mean bridge voltage [V] and Hall current [A] since the last call (the Bridge frame)."""
+        n = self.acc_n_bridge
+        if n == 0:
+            return self.voltage, self.i_meas
+        out = (self.acc_u_bridge / n, self.acc_i_bridge / n)
+        self.acc_u_bridge = self.acc_i_bridge = 0.0
+        self.acc_n_bridge = 0
+        return out
 
     def take_mean_current(self) -> float:
         """Mean Hall current since the last call (the drive's reported current)."""

@@ -109,8 +109,8 @@ def layout_rates(
 ) -> list[FrameRate]:
     """Frames per second for ``nodes`` in a frame layout (issue 11): ``separate`` (Setpoint,
     Encoder and Current per joint), ``packed`` (SetpointGroup per three nodes, Feedback per
-    joint, classic) or ``fd`` (one SetpointAll, Feedback per joint as CAN FD); Status per joint
-    in all of them."""
+    joint, classic) or ``fd`` (one SetpointAll, Feedback per joint as CAN FD); Status and
+    Bridge (sent with every periodic Status) per joint in all of them."""
     nodes = tuple(nodes)
     fd = layout == "fd"
     per = implied_rates(rate_hz, feedback_hz, status_hz)
@@ -135,6 +135,7 @@ def layout_rates(
     else:
         raise ValueError(f"unknown layout {layout!r} (separate, packed, fd)")
     wanted += [(FrameKind.STATUS, n, status_hz, False) for n in nodes]
+    wanted += [(FrameKind.BRIDGE, n, per[FrameKind.BRIDGE], False) for n in nodes]
     out = []
     for kind, n, hz, is_fd in wanted:
         if hz <= 0:
@@ -236,13 +237,14 @@ def implied_rates(
 ) -> dict[FrameKind, float]:
     """Frames per second per joint (per bus for Sync) that a configuration implies: one setpoint
     per loop cycle, encoder and current feedback at ``feedback_hz`` (default: the loop rate),
-    the drive heartbeat. The daemon's start-up load check and ``fw-busload plan`` both use it,
-    so they cannot disagree."""
+    the drive heartbeat and the Bridge frame sent with it. The daemon's start-up load check and
+    ``fw-busload plan`` both use it, so they cannot disagree."""
     fb = rate_hz if feedback_hz is None else feedback_hz
     return {
         FrameKind.SETPOINT: rate_hz,
         FrameKind.ENCODER: fb,
         FrameKind.CURRENT: fb,
         FrameKind.STATUS: DEFAULT_STATUS_HZ if status_hz is None else status_hz,
+        FrameKind.BRIDGE: DEFAULT_STATUS_HZ if status_hz is None else status_hz,  # with Status
         FrameKind.SYNC: sync_hz,
     }

@@ -33,6 +33,7 @@ class FrameKind(StrEnum):
     ENCODER = "Encoder"
     FEEDBACK = "Feedback"  # position, velocity and current in one frame
     CURRENT = "Current"
+    BRIDGE = "Bridge"  # bridge voltage and current over a heartbeat period (back-EMF)
     COMMAND = "DriveCommand"
     STATUS = "Status"
 

@@ -37,9 +37,27 @@ def acceptance_setup(name: str = "teo_shoulder") -> tuple[Scenario, JointModel]:
     return sc, truth_model(sc)
 
 
-def acceptance_config(rate_hz: float = 1000.0) -> RobotConfig:
-    """Limits loose enough for an unassisted fall (off mode) not to trip the velocity limit."""
-    return make_config((1,), rate_hz=rate_hz, limits=JointLimits(velocity=8.0, current=5.0))
+def motor_data(scenario: Scenario) -> dict[str, float]:
+    """The scenario's motor as its data sheet gives it (JointConfig's drive fields): what a
+    configuration of the real joint would say, for the daemon's back-EMF check."""
+    p = scenario.joint
+    return {
+        "gear_ratio": p.gear_ratio,
+        "resistance_ohm": p.resistance_ohm,
+        "kb_Vs_rad": p.kb_Vs_rad,
+        "resistance_ref_C": p.ambient_C,
+    }
+
+
+def acceptance_config(rate_hz: float = 1000.0, scenario: Scenario | None = None) -> RobotConfig:
+    """Limits loose enough for an unassisted fall (off mode) not to trip the velocity limit;
+    with ``scenario``, its motor data too (the back-EMF stuck-encoder check then runs)."""
+    return make_config(
+        (1,),
+        rate_hz=rate_hz,
+        limits=JointLimits(velocity=8.0, current=5.0),
+        motor=motor_data(scenario) if scenario is not None else None,
+    )
 
 
 @dataclass
@@ -64,7 +82,8 @@ def _run(
     rate_hz: float = 1000.0,
 ) -> SimResult:
     ctl = CompensationController({1: model}, mode, xi)
-    with LockStep(scenario, ctl, config=acceptance_config(rate_hz), hand=hand) as sim:
+    cfg = acceptance_config(rate_hz, scenario)
+    with LockStep(scenario, ctl, config=cfg, hand=hand) as sim:
         sim.run(seconds, on_cycle)
     return sim.result()
 

@@ -39,7 +39,12 @@ from firmware_py.control.runner import Runner, RunOptions
 from firmware_py.emulator import HandScript, Push, SpringDrag
 from firmware_py.model import Mode
 from firmware_py.protocol import DriveState, FrameKind, default_codec
-from firmware_py.sim.experiments import DRAG_DAMPING, DRAG_STIFFNESS, acceptance_setup
+from firmware_py.sim.experiments import (
+    DRAG_DAMPING,
+    DRAG_STIFFNESS,
+    acceptance_setup,
+    motor_data,
+)
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
 from firmware_py.sim.lockstep import LockStep, unique_channel
 
@@ -48,10 +53,16 @@ LIMITS = JointLimits(velocity=8.0, current=5.0)
 SETTLE_S = 0.2  # every run first holds the arm at 1 rad, running
 
 
-def _sim(setup: tuple, source: Any = None) -> LockStep:
+def _sim(
+    setup: tuple, source: Any = None, motor: dict[str, float] | None = None, **cfg: Any
+) -> LockStep:
+    """The arm held at 1 rad in gravity mode, running; ``motor``: the daemon's motor data
+    (JointConfig's drive fields: the back-EMF stuck-encoder check runs), ``cfg``: more of
+    the config (layout, status_hz)."""
     sc, model = setup
     src = source or CompensationController({1: model}, Mode.GRAVITY)
-    sim = LockStep(sc.replace_joint(q_init_rad=1.0), src, config=make_config((1,), limits=LIMITS))
+    config = make_config((1,), motor=motor, **{"limits": LIMITS, **cfg})
+    sim = LockStep(sc.replace_joint(q_init_rad=1.0), src, config=config)
     sim.run(SETTLE_S)
     return sim
 
@@ -188,13 +199,14 @@ PUSH_S = 0.25
 
 
 def stuck_run(
-    setup: tuple, lead: int, stuck: bool = True, push_nm: float = PUSH_NM
+    setup: tuple, lead: int, stuck: bool = True, push_nm: float = PUSH_NM, motor: bool = False
 ) -> dict[str, Any]:
     """One run: the arm held at 1 rad in gravity mode, the encoder sticks (``stuck``) ``lead``
     cycles in, 50 ms later a hand shoves the joint (``push_nm`` for PUSH_S). Counts the cycles
     from the shove, and from the first cycle the measured current missed the command beyond
-    the band with the position frozen, to the trip; how far and how fast the joint moved."""
-    with _sim(setup) as sim:
+    the band with the position frozen, to the trip; how far and how fast the joint moved.
+    ``motor``: the daemon has the motor's data (the back-EMF check runs too)."""
+    with _sim(setup, motor=motor_data(setup[0]) if motor else None) as sim:
         sim.run(lead / 1000.0)
         joint = sim.emulator.joint(1)
         q0 = joint.q
@@ -227,6 +239,94 @@ def stuck_run(
         }
 
 
+DRAG_MRAD = 200.0  # the slow drags move the joint 0.2 rad (1.0 → 0.8) on a minimum-jerk path
+SLOW_SPEEDS = (0.15, 0.4, 1.0, 1.8)  # rad/s peak: all below the ~2.1 rad/s of saturation
+
+
+def drag_run(
+    setup: tuple,
+    peak_rad_s: float,
+    stuck: bool = True,
+    r_scale: float = 1.0,
+    sign: float = -1.0,
+    lead: int = 0,
+    **cfg: Any,
+) -> dict[str, Any]:
+    """One run for the back-EMF check: the arm held at 1 rad in gravity mode with the daemon
+    given the motor's data (R × ``r_scale``: a data sheet off by that much), the encoder
+    sticks (``stuck``), then a hand drags the joint DRAG_MRAD (``sign``: down or up) with a
+    peak speed of ``peak_rad_s``. Trip, how far the joint had moved from where the encoder
+    froze, its peak speed; ``setup`` may carry a scenario with other sensors (noise).
+    ``lead``: cycles run first, moving the onset against the Bridge frames' schedule."""
+    sc, _ = setup
+    motor = motor_data(sc)
+    motor["resistance_ohm"] *= r_scale
+    dq = sign * DRAG_MRAD / 1000.0
+    t_drag = 1.875 * abs(dq) / peak_rad_s  # minimum jerk: peak speed 1.875 Δq / T
+    with _sim(setup, motor=motor, **cfg) as sim:
+        sim.run(lead / sim.config.rate_hz)
+        joint = sim.emulator.joint(1)
+        q0 = joint.q
+        if stuck:
+            sim.emulator.stick_encoder(1)
+        drag = SpringDrag(0.05, 0.05 + t_drag, q0, q0 + dq, DRAG_STIFFNESS, DRAG_DAMPING, None)
+        sim.emulator.set_hand(1, HandScript([drag]))
+        peak = [0.0]
+        moved = [math.nan]
+
+        def watch(k: int, t: float, loop: ControlLoop, emu: Any) -> bool:
+            peak[0] = max(peak[0], abs(emu.joint(1).qd))
+            if loop.safety.latched is not None:
+                moved[0] = abs(emu.joint(1).q - q0) * 1000.0
+                return True
+            return False
+
+        sim.run(t_drag + 0.3, on_cycle=watch)
+        trip = sim.loop.safety.latched
+        sim.run(0.005)  # the e-stop reaches the drive
+        return {
+            "trip": trip.reason.name if trip else "none",
+            "detail": trip.detail if trip else "",
+            "moved_at_trip_mrad": moved[0],
+            "moved_mrad": abs(joint.q - q0) * 1000.0,
+            "peak_qd": peak[0],
+            "braked": joint.brake_engaged,
+        }
+
+
+def stuck_encoder_slow(runs: int) -> dict[str, Any]:
+    """The back-EMF check: the stuck encoder during slow drags at each of SLOW_SPEEDS, down
+    and up, ``runs`` runs in all; the same drags with a healthy encoder, with noisy sensors
+    and with the data sheet's R 10 % off either way (no trip wanted)."""
+    setup = acceptance_setup()
+    sc, model = setup
+    noisy = (sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.05, hall_gain_error=0.03), model)
+    out: dict[str, Any] = {}
+    for v in SLOW_SPEEDS:
+        n = max(2, runs // 10)  # the onset moved over one 20 ms Bridge period
+        rs = [drag_run(setup, v, True, sign=(-1.0) ** r, lead=20 * r // n) for r in range(n)]
+        ok = [r for r in rs if r["trip"] == "ENCODER_STUCK"]
+        out[f"stuck_encoder_drag_{v:g}_rad_s"] = {
+            "runs": len(rs),
+            "outcomes": dict(Counter(r["trip"] for r in rs)),
+            "moved_at_trip_mrad": _stats([r["moved_at_trip_mrad"] for r in ok]) if ok else {},
+            "braked": sum(r["braked"] for r in rs),
+        }
+    healthy = [
+        drag_run(su, v, False, r_scale=rs, sign=sg)
+        for su in (setup, noisy)
+        for v in (*SLOW_SPEEDS, 2.5)
+        for rs in (0.9, 1.0, 1.1)
+        for sg in (-1.0, 1.0)
+    ]
+    out["healthy_encoder_drags"] = {
+        "runs": len(healthy),
+        "outcomes": dict(Counter(r["trip"] for r in healthy)),
+        "peak_qd": _stats([r["peak_qd"] for r in healthy]),
+    }
+    return out
+
+
 def stuck_encoder(runs: int) -> dict[str, Any]:
     """The stuck encoder: reactions over ``runs`` lock-step runs (the onset moved by a cycle a
     run), the same runs with a healthy encoder (no trip), a slow shove that stays below the
@@ -252,20 +352,24 @@ def stuck_encoder(runs: int) -> dict[str, Any]:
         "outcomes": dict(Counter(r["trip"] for r in ctl)),
         "peak_qd": _stats([r["peak_qd"] for r in ctl]),
     }
-    slow = stuck_run(setup, 0, push_nm=12.0)
-    out["stuck_encoder_slow_shove"] = {k: slow[k] for k in ("trip", "peak_qd", "moved_mrad")}
-    # unseen: a hand drags the joint 0.3 rad with the encoder stuck and lets go
-    hand = HandScript([SpringDrag(0.25, 0.75, 1.0, 0.7, DRAG_STIFFNESS, DRAG_DAMPING, 1.0)])
-    with _sim(setup) as sim:
-        sim.emulator.stick_encoder(1)
-        sim.emulator.set_hand(1, hand)
-        sim.run(2.0)
-        trip = sim.loop.safety.latched
-        out["stuck_encoder_hand_drags_joint"] = {
-            "trip": trip.reason.name if trip else "none",
-            "true_q_end": sim.emulator.joint(1).q,
-            "encoder_q": sim.loop.table.joints[1].q,
+    # below saturation: unseen by the current check alone, seen with the motor's data
+    for motor, tag in ((False, ""), (True, "_motor_data")):
+        slow = stuck_run(setup, 0, push_nm=12.0, motor=motor)
+        out[f"stuck_encoder_slow_shove{tag}"] = {
+            k: slow[k] for k in ("trip", "peak_qd", "moved_mrad")
         }
+        # a hand drags the joint 0.3 rad with the encoder stuck and lets go
+        hand = HandScript([SpringDrag(0.25, 0.75, 1.0, 0.7, DRAG_STIFFNESS, DRAG_DAMPING, 1.0)])
+        with _sim(setup, motor=motor_data(setup[0]) if motor else None) as sim:
+            sim.emulator.stick_encoder(1)
+            sim.emulator.set_hand(1, hand)
+            sim.run(2.0)
+            trip = sim.loop.safety.latched
+            out[f"stuck_encoder_hand_drags_joint{tag}"] = {
+                "trip": trip.reason.name if trip else "none",
+                "true_q_end": sim.emulator.joint(1).q,
+                "encoder_q": sim.loop.table.joints[1].q,
+            }
     return out
 
 
@@ -485,6 +589,7 @@ def run(quick: bool) -> dict[str, Any]:
     figs["faults"] = faults(max(10, runs // 5))
     figs.update(junk_flood(runs))
     figs.update(stuck_encoder(runs))
+    figs.update(stuck_encoder_slow(runs))
     figs.update(record_flood(5.0 if quick else 60.0))
     figs.update(recorder_rate(5.0 if quick else 60.0))
     figs.update(process_flood(5.0 if quick else 60.0))

@@ -43,6 +43,7 @@ PRIORITY = (
     FrameKind.ENCODER,
     FrameKind.FEEDBACK,
     FrameKind.CURRENT,
+    FrameKind.BRIDGE,
     FrameKind.COMMAND,
     FrameKind.STATUS,
 )
@@ -55,6 +56,7 @@ REQUIRED = {
     FrameKind.ENCODER: ("position", "velocity", "counter", "crc"),
     FrameKind.FEEDBACK: ("position", "velocity", "current", "counter", "crc"),
     FrameKind.CURRENT: ("current", "counter", "crc"),
+    FrameKind.BRIDGE: ("voltage", "current", "counter", "crc"),
     FrameKind.COMMAND: ("command", "value"),
     FrameKind.STATUS: ("state", "fault_code", "crc_errors", "counter_errors"),
 }
@@ -197,6 +199,7 @@ def check_message(msg: Message) -> list[Problem]:
             FrameKind.SETPOINT_GROUP,
             FrameKind.ENCODER,
             FrameKind.CURRENT,
+            FrameKind.BRIDGE,
         )
         if kind in last_byte and "crc" in have:
             crc = have["crc"]
