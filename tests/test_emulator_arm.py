@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from firmware_py.emulator import Rig
-from firmware_py.emulator.arm import Obstacle, PayloadChange, load_arm
+from firmware_py.emulator.arm import ARM_EFFECTS, Obstacle, PayloadChange, load_arm
+from firmware_py.emulator.hand import HandScript, Push
+from firmware_py.emulator.scenario import EFFECT_DEFAULTS
 
 pin = pytest.importorskip("pinocchio")
 NODES = [1, 2, 3, 4, 5, 6]
@@ -66,14 +69,24 @@ def test_the_brake_holds_a_disabled_arm() -> None:
         assert np.abs(rig.node.arm.q - np.array([0.0, 1.2, 0.3, 0.0, 0.0, 0.0])).max() == 0.0
 
 
-def _gravity_currents(arm, q: np.ndarray, payload_kg: float) -> dict[int, float]:  # noqa: ANN001
+def _loaded_model(arm, payload_kg: float):  # noqa: ANN001, ANN202
+    """Pinocchio's model of the arm's URDF with the payload on the tool."""
     model = pin.buildModelFromUrdf(str(arm.urdf))
     tip = model.frames[len(model.frames) - 1]
     k = tip.parentJoint
     model.inertias[k] = model.inertias[k] + pin.Inertia(
         payload_kg, tip.placement.act(np.array(arm.payload_com_m)), np.zeros((3, 3))
     )
-    g = pin.computeGeneralizedGravity(model, model.createData(), q)
+    return model
+
+
+def _gravity(arm, q: np.ndarray, payload_kg: float) -> np.ndarray:  # noqa: ANN001
+    model = _loaded_model(arm, payload_kg)
+    return pin.computeGeneralizedGravity(model, model.createData(), q)
+
+
+def _gravity_currents(arm, q: np.ndarray, payload_kg: float) -> dict[int, float]:  # noqa: ANN001
+    g = _gravity(arm, q, payload_kg)
     return {n: float(g[n - 1] / j.joint.kt_link) for n, j in zip(NODES, arm.joints, strict=True)}
 
 
@@ -168,8 +181,10 @@ def test_arm_scenarios_refuse_what_they_cannot_simulate(tmp_path: Path) -> None:
 
     arm = load_arm("jitri5")
     assert math.isfinite(arm.payload_kg) and arm.payload_kg == pytest.approx(1.937)
-    with pytest.raises(ValueError, match="not simulated on arms"):
-        ArmPhysics(arm.with_effects(gear_compliance=True), 10_000.0)
+    stiff = arm.with_effects(gear_compliance={"stiffness_Nm_rad": 1.0e6})
+    with pytest.raises(ValueError, match=r"gear_compliance on joint \d: its gear mode"):
+        ArmPhysics(stiff, 10_000.0)  # an explicit spring that fast would not be stable
+    ArmPhysics(stiff.replace_drive(substep_hz=40_000.0), 40_000.0)  # a finer sub-step is
     text = Path(arm.source).read_text().replace('joints = ["large"', 'joints = ["huge"')
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('urdf = "../../robots/jitri5.urdf"', f'urdf = "{arm.urdf}"'))
@@ -212,3 +227,120 @@ def test_lockstep_copies_frame_payloads_as_the_generic_deepcopy_does() -> None:
     t = Tagged(b"z")
     t.tag = 7  # type: ignore[attr-defined]
     assert copy.deepcopy(t).tag == 7
+
+
+def test_every_single_joint_effect_is_simulated_on_arms() -> None:
+    """The arm keeps every per-joint drive, motor, friction and sensor effect (issue 10 §2)."""
+    assert set(ARM_EFFECTS) == set(EFFECT_DEFAULTS)
+
+
+def _one_compliant(arm, k: int, **params: float):  # noqa: ANN001, ANN202
+    """``arm`` with joint k's gear (0-based) compliant, every other effect off."""
+    joints = [j.only_effects() for j in arm.joints]
+    joints[k] = joints[k].with_effects(gear_compliance=dict(params))
+    return replace(arm.only_effects(), joints=tuple(joints))
+
+
+def _step_response(sc, nodes: list[int]) -> np.ndarray:  # noqa: ANN001
+    """Node 1's encoder velocity (its frames, 1 kHz) over current steps 0 → +0.5 → −0.5 A;
+    every other node gets no setpoint, so its drive stays disabled on its brake."""
+    out = []
+    with Rig(sc, nodes=nodes) as rig:
+        for k in range(250):
+            rig.setpoint(1, 0.0 if k < 50 else (0.5 if k < 150 else -0.5))
+            rig.node.step(0.001)
+            rig.collect()
+            out.append(rig.latest[("Encoder", 1)]["velocity"])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("backlash_rad", [0.0, 3e-4])
+def test_a_compliant_arm_gear_rings_as_the_single_joint_emulator_does(backlash_rad: float) -> None:
+    """Joint 1 with the other joints on their brakes is a rotor and a link of inertia M₁₁(q)
+    joined by the gear: its encoder velocity after a current step rings at the gear mode
+    (lowered by the current loop's reaction to the back-EMF), as the single-joint emulator's
+    two-mass gear with that link inertia does, frame for frame; a rigid gear does not ring."""
+    q0 = np.array([0.0, 0.8, 0.5, 0.0, 0.0, 0.0])
+    arm = load_arm("jitri5").with_q_init(q0)
+    model = _loaded_model(arm, arm.payload_kg)
+    m11 = pin.crba(model, model.createData(), q0)[0, 0]
+    compliant = _one_compliant(arm, 0, backlash_rad=backlash_rad)
+    single = compliant.joints[0].replace_joint(
+        link_mass_kg=0.0, link_com_m=0.0, link_inertia_com_kgm2=m11, payload_kg=0.0, q_init_rad=0.0
+    )
+    v_arm = _step_response(compliant, NODES)
+    v_one = _step_response(single, [1])
+    v_rigid = _step_response(_one_compliant(arm, 0).only_effects(), NODES)
+
+    def ringing(v: np.ndarray) -> float:  # what a line through the accelerating part leaves
+        t = np.arange(60, 150)
+        return float(np.abs(v[t] - np.polyval(np.polyfit(t, v[t], 1), t)).max())
+
+    assert ringing(v_rigid) < 2e-3  # encoder steps and the current loop's first millisecond
+    assert ringing(v_arm) > 5 * ringing(v_rigid)
+    assert np.abs(v_arm - v_one).max() < 0.1 * ringing(v_one)
+    assert np.abs(v_rigid - v_one).max() > 0.5 * ringing(v_one)  # the comparison can tell
+
+
+def test_arm_gears_wind_up_under_gravity_and_the_motor_encoders_cannot_see_it() -> None:
+    q0 = np.array([0.0, 1.0, 0.5, 0.3, 0.4, 0.2])
+    arm = load_arm("jitri5").only_effects("gear_compliance").with_q_init(q0)
+    p = arm.joints[0].params["gear_compliance"]
+    k, b = p["stiffness_Nm_rad"], p["backlash_rad"]
+    with Rig(arm, nodes=NODES) as rig:
+        rig.run(0.5, current=_gravity_currents(arm, q0, arm.payload_kg))
+        a = rig.node.arm
+        assert np.abs(a.q - q0).max() < math.radians(1.0)  # it holds
+        g = _gravity(arm, a.q, arm.payload_kg)
+        loaded = np.abs(g) > 1.0  # N·m: joints 2-5 here
+        assert loaded.sum() >= 3
+        wind_up = a.qm - a.q
+        expected = g / k + np.sign(g) * b / 2
+        assert np.allclose(wind_up[loaded], expected[loaded], rtol=0.02)
+        enc = np.array([rig.latest[("Encoder", n)]["position"] for n in NODES])
+    assert np.allclose(enc, a.qm, atol=1e-5)
+    assert abs(enc[1] - a.q[1]) > 1e-3  # joint 2's link sags 1.7 mrad below its encoder
+
+
+@pytest.mark.parametrize("node", [1, 6])
+def test_lost_motion_of_an_arm_gear_is_backlash_plus_torque_over_stiffness(node: int) -> None:
+    """Every drive disabled (its brake holds the motor side), the hand twists one link each
+    way: the link turns through the backlash plus 2·torque/stiffness; the encoder sees none."""
+    arm = load_arm("jitri5").only_effects("gear_compliance")
+    p = arm.joints[node - 1].params["gear_compliance"]
+    k, b = p["stiffness_Nm_rad"], p["backlash_rad"]
+    tau = 20.0
+    ends = []
+    for sign in (1, -1):
+        with Rig(arm, nodes=NODES) as rig:
+            rig.node.set_hand(node, HandScript([Push(0.0, 10.0, sign * tau)]))
+            rig.run(0.5)
+            a = rig.node.arm
+            assert a.vm[node - 1] == 0.0
+            ends.append(a.q[node - 1])
+            assert rig.latest[("Encoder", node)]["position"] == pytest.approx(0.0, abs=1e-6)
+    assert ends[0] - ends[1] == pytest.approx(b + 2 * tau / k, rel=0.02)
+    with Rig(arm.only_effects(), nodes=NODES) as rig:  # a rigid gear has no lost motion
+        rig.node.set_hand(node, HandScript([Push(0.0, 10.0, tau)]))
+        rig.run(0.3)
+        assert rig.node.arm.q[node - 1] == 0.0
+
+
+def test_a_stuck_encoder_on_an_arm_joint_keeps_its_reading_while_the_joint_moves() -> None:
+    q0 = np.array([0.0, 0.6, 0.3, 0.0, 0.0, 0.0])
+    arm = load_arm("jitri5").with_q_init(q0)
+    hold = _gravity_currents(arm, q0, arm.payload_kg)
+    push = {**hold, 2: hold[2] + 0.5}  # above joint 2's Coulomb level: it turns
+    with Rig(arm, nodes=NODES) as rig:
+        rig.run(0.1, current=hold)
+        rig.node.stick_encoder(2)
+        stuck = rig.node.arm.position_measured(1)
+        seen: list[float] = []
+        rig.run(0.3, current=push, each=lambda r: seen.append(r.latest[("Encoder", 2)]["position"]))
+        a = rig.node.arm
+        assert abs(a.q[1] - stuck) > 0.01 and abs(a.qd[1]) > 0.05  # it moves
+        assert max(seen) - min(seen) == 0.0 and seen[0] == pytest.approx(stuck, abs=1e-5)
+        assert abs(rig.latest[("Encoder", 2)]["velocity"]) < 1e-3  # the tracking loop settles
+        rig.node.stick_encoder(2, stuck=False)
+        rig.run(0.01, current=push)
+        assert rig.latest[("Encoder", 2)]["position"] == pytest.approx(a.q[1], abs=1e-3)

@@ -10,7 +10,9 @@ enters the mass matrix; friction is semi-implicit as in ``JointPhysics`` (dt·�
 the diagonal for that sub-step). Coulomb friction is the true step with stiction, as there
 (Stribeck and the brake raise the breakaway level; ``presliding`` replaces the step by Dahl's
 law): stuck joints are held at zero acceleration in the coupled solve, and released one by one
-while the friction they would need exceeds their static level.
+while the friction they would need exceeds their static level. ``gear_compliance`` splits a
+joint into its motor side (rotor, friction, brake, encoder) and its link (in M(q)), joined by
+the gear's spring-damper with backlash, as in ``JointPhysics``.
 
 Scriptable: ``Obstacle`` (a spring-damper half-space touching a point on any link) and
 ``PayloadChange`` (the tool's payload changes at a time, unannounced to the daemon).
@@ -46,6 +48,7 @@ ARM_EFFECTS = (
     "load_friction",
     "gear_ripple",
     "lifting_friction",
+    "gear_compliance",
     "cogging",
     "temperature",
     "high_speed",
@@ -262,7 +265,11 @@ class ArmPhysics:
         self.S = np.zeros((K.N_S, n))
         q0 = arm.q_init_rad if arm.q_init_rad is not None else (0.0,) * n
         self.S[K.S_Q] = q0
+        self.S[K.S_QM] = q0
         self.S[K.S_PE] = q0
+        self.comp = np.zeros(n, dtype=bool)
+        # a stuck encoder (fault injection) reads this value; NaN while it works
+        self.encoder_stuck_at = np.full(n, np.nan)
         self.temperature = np.array(
             [p.ambient_C if p.temperature_init_C is None else p.temperature_init_C for p in P]
         )
@@ -291,6 +298,8 @@ class ArmPhysics:
 
     q = property(lambda self: self.S[self._K.S_Q])
     qd = property(lambda self: self.S[self._K.S_V])
+    qm = property(lambda self: self.S[self._K.S_QM])  # motor side, link radians
+    vm = property(lambda self: self.S[self._K.S_VM])
     qdd = property(lambda self: self.S[self._K.S_QDD])
     i = property(lambda self: self.S[self._K.S_I])
     i_meas = property(lambda self: self.S[self._K.S_IM])
@@ -349,6 +358,25 @@ class ArmPhysics:
         self.lift_on = any(x is not None for x in g)
         self.lift_c = _col(g, "coulomb_Nm", 0.0)
         self.lift_b = _col(g, "viscous_Nms", 0.0)
+        g = [e.get("gear_compliance") for e in E]
+        was = self.comp
+        self.comp = np.array([x is not None for x in g])
+        self.k_gear = _col(g, "stiffness_Nm_rad", 0.0)
+        self.c_gear = _col(g, "damping_Nms_rad", 0.0)
+        self.half_backlash = 0.5 * _col(g, "backlash_rad", 0.0)
+        if self.comp.any():
+            self._check_gear_modes()
+        if (self.comp != was).any():
+            # a gear switched compliant starts at static equilibrium: wound up by the gravity
+            # load (g = k·(qm − q ∓ backlash/2)); a rigid one has its motor where its link is
+            tg = self.gravity_torque()
+            S, K = self.S, self._K
+            for k in np.flatnonzero(self.comp != was):
+                S[K.S_VM, k] = S[K.S_V, k]
+                S[K.S_QM, k] = S[K.S_Q, k]
+                if self.comp[k] and abs(tg[k]) > 1e-9:  # rounding does not pick a flank
+                    side = math.copysign(self.half_backlash[k], tg[k])
+                    S[K.S_QM, k] += tg[k] / self.k_gear[k] + side
         g = [e.get("cogging") for e in E]
         kmax = max((len(x["amplitudes_Nm"]) for x in g if x is not None), default=0)
         self.cogging_on = kmax > 0
@@ -395,6 +423,21 @@ class ArmPhysics:
         if hasattr(self, "R"):
             self._P = self._param_matrix()
 
+    def _check_gear_modes(self) -> None:
+        """Refuse a compliant gear whose mode (motor side against the link, the other joints
+        free, at the present pose) is too fast for the sub-step's explicit spring."""
+        pin = self._pin
+        M = pin.crba(self.model, self.data, self.S[self._K.S_Q]).copy()
+        M[self._lower] = M.T[self._lower]
+        inv_m = np.diag(np.linalg.inv(M))
+        for k in np.flatnonzero(self.comp):
+            w = math.sqrt(self.k_gear[k] * (inv_m[k] + 1.0 / self.rotor[k]))
+            if w * self.dt > 1.0:
+                raise ValueError(
+                    f"gear_compliance on joint {k + 1}: its gear mode ({w / (2 * math.pi):.0f} Hz)"
+                    f" needs substep_hz ≥ {w:.0f}"
+                )
+
     def _resistance(self) -> None:
         self.R = self._R0 * (1.0 + self._alpha * (self.temperature - self.ambient))
         self.a_el = np.exp(-self.R * self.dt / self._L)
@@ -429,8 +472,19 @@ class ArmPhysics:
         return m
 
     def position_measured(self, k: int) -> float:
+        """Encoder position [rad at the link]: the motor side, in counts (or a stuck reading)."""
+        if not math.isnan(self.encoder_stuck_at[k]):
+            return float(self.encoder_stuck_at[k])
         c = self.cnt_per_rad[k]
-        return float(math.floor(self.q[k] * c) / c)
+        return float(math.floor(self.qm[k] * c) / c)
+
+    def stick_encoder(self, k: int, stuck: bool = True) -> None:
+        """Fault injection: joint k's encoder keeps its present reading (or works again)."""
+        self.encoder_stuck_at[k] = math.nan
+        if stuck:
+            self.encoder_stuck_at[k] = self.position_measured(k)
+        self._P[self._K.P_ESTUCK, k] = float(stuck)
+        self._P[self._K.P_EVAL, k] = self.encoder_stuck_at[k] if stuck else 0.0
 
     def gravity_torque(self) -> np.ndarray:
         """g(q) of the present pose and payload [N·m] (what holding the arm takes)."""
@@ -482,6 +536,13 @@ class ArmPhysics:
         P[K.P_BRAKET] = self.brake_t
         P[K.P_DAHL] = self.dahl
         P[K.P_XPRE] = self.x_pre
+        P[K.P_COMP] = self.comp.astype(float)
+        P[K.P_KG] = self.k_gear
+        P[K.P_CG] = self.c_gear
+        P[K.P_HB] = self.half_backlash
+        stuck = ~np.isnan(self.encoder_stuck_at)
+        P[K.P_ESTUCK] = stuck.astype(float)
+        P[K.P_EVAL] = np.where(stuck, self.encoder_stuck_at, 0.0)
         return P
 
     def _obstacle_terms(
@@ -563,6 +624,7 @@ class ArmPhysics:
                 self.nv_on,
                 self.curve_on,
                 self.cogging_on,
+                bool(self.comp.any()),
             ],
             dtype=np.int64,
         )
@@ -642,7 +704,8 @@ class ArmJointView:
 
     q = property(lambda self: float(self.arm.q[self.k]))
     qd = property(lambda self: float(self.arm.qd[self.k]))
-    qm = property(lambda self: float(self.arm.q[self.k]))
+    qm = property(lambda self: float(self.arm.qm[self.k]))
+    vm = property(lambda self: float(self.arm.vm[self.k]))
     qdd = property(lambda self: float(self.arm.qdd[self.k]))
     i = property(lambda self: float(self.arm.i[self.k]))
     i_meas = property(lambda self: float(self.arm.i_meas[self.k]))
@@ -659,6 +722,9 @@ class ArmJointView:
 
     def take_mean_current(self) -> float:
         return self.arm.take_mean_current(self.k)
+
+    def stick_encoder(self, stuck: bool = True) -> None:
+        self.arm.stick_encoder(self.k, stuck)
 
     def set_hand(self, fn: HandFn | None, t0: float) -> None:
         self.arm.set_hand(self.k, fn, t0)

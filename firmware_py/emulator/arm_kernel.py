@@ -2,6 +2,14 @@
 friction effects, stick/slip and encoder, and the coupled acceleration from the rigid-body terms
 of the chunk, (M + diag(N²·Jm + dt·∂F/∂q̇))·q̈ = τ − F − h + τ_ext.
 
+A joint with a compliant gear (``gear_compliance``) is two bodies: the motor side (rotor N²·Jm,
+the motor's torque, cogging, ripple, friction, brake, encoder) and the link (in M), joined by a
+spring-damper with a dead zone (backlash). The spring acts at the step's start positions
+(symplectic, as in ``JointPhysics``: an implicit spring would add numerical damping of
+ω²·dt/2), its damper on the step's end velocities (stable on light wrist links); the motor
+side's equation is eliminated into the link's row (a diagonal Schur complement), so the coupled
+solve stays n×n. ``ArmPhysics`` refuses a gear mode too fast for the sub-step.
+
 Why compiled: the sub-steps are sequential and a joint row is a handful of scalars, so numpy
 over six joints spends its time in call overhead; the same arithmetic compiled runs the six
 joints of a sub-step in about a microsecond. The equations are those of ``physics.JointPhysics``.
@@ -64,13 +72,36 @@ from numba import njit
     P_BRAKET,
     P_DAHL,
     P_XPRE,
+    P_COMP,
+    P_KG,
+    P_CG,
+    P_HB,
+    P_ESTUCK,
+    P_EVAL,
     N_P,
-) = range(47)
+) = range(53)
 
-# rows of the state matrix S
-(S_Q, S_V, S_QDD, S_I, S_INTEG, S_PE, S_VE, S_U, S_IM, S_ACCIM, S_ACCI2, S_F, S_NSAT, S_Z, N_S) = (
-    range(15)
-)
+# rows of the state matrix S; (S_Q, S_V) is the link, (S_QM, S_VM) the motor side of the gear
+# in link radians (the same numbers unless the joint's gear is compliant)
+(
+    S_Q,
+    S_V,
+    S_QDD,
+    S_I,
+    S_INTEG,
+    S_PE,
+    S_VE,
+    S_U,
+    S_IM,
+    S_ACCIM,
+    S_ACCI2,
+    S_F,
+    S_NSAT,
+    S_Z,
+    S_QM,
+    S_VM,
+    N_S,
+) = range(17)
 
 
 @njit(cache=True)
@@ -150,21 +181,29 @@ def substeps(
     nv_on = flags[4] != 0
     curve_on = flags[5] != 0
     cog_on = flags[6] != 0
+    comp_on = flags[7] != 0
     n_obs = obs_j.shape[0]
     tau = np.zeros(nj)
     F = np.zeros(nj)
     dF = np.zeros(nj)
     fst = np.zeros(nj)
     stick = np.zeros(nj, np.bool_)
+    comp = np.zeros(nj, np.bool_)
+    for k in range(nj):
+        comp[k] = comp_on and P[P_COMP, k] != 0.0
+    sp = np.zeros(nj)  # a compliant gear's torque at the step's start
+    kap = np.zeros(nj)  # its damper's change per unit of (motor − link) acceleration
     A = np.empty((nj, nj))
     rhs = np.empty(nj)
-    free = np.ones(nj, np.bool_)
+    rbase = np.empty(nj)
+    free = np.ones(nj, np.bool_)  # a rigid joint, or a compliant joint's motor side, not stuck
+    lfree = np.ones(nj, np.bool_)  # rows of the coupled solve
     ext_c = np.zeros(nj)
     f_max = 0.0
     for step in range(n):
         for k in range(nj):
             i = S[S_I, k]
-            v = S[S_V, k]
+            v = S[S_VM, k]  # the motor side: back-EMF, cogging, friction act there
             im = math.floor((P[P_GAIN, k] * i + P[P_HOFF, k] + noise[step, k]) / P[P_LSB, k] + 0.5)
             im *= P[P_LSB, k]
             S[S_IM, k] = im
@@ -205,17 +244,30 @@ def substeps(
             S[S_U, k] = u
             S[S_I, k] = i
             S[S_ACCI2, k] += i * i
-            q = S[S_Q, k]
+            q = S[S_QM, k]
             t = P[P_KTN, k] * i
             if cog_on:
                 for c in range(cog_a.shape[1]):
                     t += cog_a[k, c] * math.sin(cog_h[k, c] * q + cog_ph[k, c])
             tau_t = 0.0
-            if load_on or ripple_on:
+            if comp[k]:
+                # gear mesh: stiffness and damping outside a dead zone of ± half the backlash
+                e = q - S[S_Q, k]
+                dv = v - S[S_V, k]
+                hb = P[P_HB, k]
+                if e > hb or e < -hb:
+                    e = e - hb if e > hb else e + hb
+                    tau_t = P[P_KG, k] * e + P[P_CG, k] * dv
+                    sp[k] = tau_t
+                    kap[k] = P[P_CG, k] * dt
+                else:
+                    sp[k] = 0.0
+                    kap[k] = 0.0
+            elif load_on or ripple_on:
                 tau_t = t - P[P_ROTOR, k] * S[S_QDD, k]
-                if ripple_on:
-                    wq = P[P_RORD, k] * q
-                    t += tau_t * (P[P_RCOS, k] * math.cos(wq) + P[P_RSIN, k] * math.sin(wq))
+            if ripple_on:
+                wq = P[P_RORD, k] * q
+                t += tau_t * (P[P_RCOS, k] * math.cos(wq) + P[P_RSIN, k] * math.sin(wq))
             tau[k] = t
             # friction: a kinetic level fc that opposes the motion as a true step (sign(v),
             # stick at v = 0), plus the parts that grow with speed (as JointPhysics)
@@ -303,43 +355,92 @@ def substeps(
         for r in range(nj):
             for c in range(nj):
                 A[r, c] = M[r, c]
-            A[r, r] += P[P_ROTOR, r] + dt * dF[r]
-            rhs[r] = tau[r] - F[r] - h[r] + ext_c[r]
-        # stuck joints: held while the friction they need stays within the static level
+            if comp[r]:
+                rbase[r] = sp[r] - h[r] + ext_c[r]  # the link, driven by the gear's spring
+                lfree[r] = True
+            else:
+                A[r, r] += P[P_ROTOR, r] + dt * dF[r]
+                rhs[r] = tau[r] - F[r] - h[r] + ext_c[r]
+                lfree[r] = free[r]
+        # stuck joints (or stuck motor sides): held while the friction they need stays within
+        # the static level; a free motor side of a compliant gear is eliminated into its link
+        # row: (Jr + dt·dF + κ)·b = τ − F − s + κ·a
         for _ in range(nj + 1):
-            a = _solve(A, rhs, free)
+            for r in range(nj):
+                if comp[r]:
+                    if free[r]:
+                        jm = P[P_ROTOR, r] + dt * dF[r]
+                        d = jm + kap[r]
+                        A[r, r] = M[r, r] + kap[r] * jm / d
+                        rhs[r] = rbase[r] + kap[r] * (tau[r] - F[r] - sp[r]) / d
+                    else:
+                        A[r, r] = M[r, r] + kap[r]
+                        rhs[r] = rbase[r]
+            a = _solve(A, rhs, lfree)
             released = False
             for k in range(nj):
-                if not free[k]:
+                if free[k]:
+                    continue
+                if comp[k]:
+                    need = tau[k] - F[k] - sp[k] + kap[k] * a[k]
+                else:
                     need = rhs[k]
                     for c in range(nj):
                         need -= A[k, c] * a[c]
-                    if abs(need) > fst[k]:
-                        free[k] = True
-                        sgn = 1.0 if need > 0.0 else -1.0
-                        F[k] += sgn * fst[k]
+                if abs(need) > fst[k]:
+                    free[k] = True
+                    lfree[k] = True
+                    sgn = 1.0 if need > 0.0 else -1.0
+                    F[k] += sgn * fst[k]
+                    if not comp[k]:
                         rhs[k] -= sgn * fst[k]
-                        released = True
+                    released = True
             if not released:
                 for k in range(nj):
                     if not free[k]:
-                        need = rhs[k]
-                        for c in range(nj):
-                            need -= A[k, c] * a[c]
+                        if comp[k]:
+                            need = tau[k] - F[k] - sp[k] + kap[k] * a[k]
+                        else:
+                            need = rhs[k]
+                            for c in range(nj):
+                                need -= A[k, c] * a[c]
                         F[k] += need  # the static friction that holds it
                 break
         for k in range(nj):
             v = S[S_V, k]
             v_new = v + dt * a[k]
-            if not free[k]:
-                v_new = 0.0
-            elif stick[k] and v_new * v < 0.0:
-                v_new = 0.0  # crossed zero: stuck until the torque breaks it free
-            S[S_QDD, k] = (v_new - v) / dt
-            S[S_V, k] = v_new
-            q = S[S_Q, k] + dt * v_new
-            S[S_Q, k] = q
-            pm = math.floor(q * P[P_CNT, k]) / P[P_CNT, k]
+            if comp[k]:
+                # the link follows the solve; the motor side its own equation
+                S[S_QDD, k] = a[k]
+                S[S_V, k] = v_new
+                S[S_Q, k] += dt * v_new
+                vm = S[S_VM, k]
+                vm_new = 0.0
+                if free[k]:
+                    jm = P[P_ROTOR, k] + dt * dF[k]
+                    bm = (tau[k] - F[k] - sp[k] + kap[k] * a[k]) / (jm + kap[k])
+                    vm_new = vm + dt * bm
+                    if stick[k] and vm_new * vm < 0.0:
+                        vm_new = 0.0  # crossed zero: stuck until the torque breaks it free
+                S[S_VM, k] = vm_new
+                q = S[S_QM, k] + dt * vm_new
+                S[S_QM, k] = q
+            else:
+                if not free[k]:
+                    v_new = 0.0
+                elif stick[k] and v_new * v < 0.0:
+                    v_new = 0.0  # crossed zero: stuck until the torque breaks it free
+                S[S_QDD, k] = (v_new - v) / dt
+                S[S_V, k] = v_new
+                q = S[S_Q, k] + dt * v_new
+                S[S_Q, k] = q
+                S[S_VM, k] = v_new
+                S[S_QM, k] = q
+            # the encoder on the motor shaft (or its stuck reading), the drive's tracking loop
+            if P[P_ESTUCK, k] != 0.0:
+                pm = P[P_EVAL, k]
+            else:
+                pm = math.floor(q * P[P_CNT, k]) / P[P_CNT, k]
             pe = S[S_PE, k] + dt * S[S_VE, k]
             d = pm - pe
             S[S_PE, k] = pe + P[P_PLLKP, k] * d

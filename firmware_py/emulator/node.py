@@ -21,7 +21,6 @@ import numpy as np
 from firmware_py.emulator.arm import ArmJointView, ArmPhysics, ArmScenario
 from firmware_py.emulator.hand import HandScript
 from firmware_py.emulator.joint import EmulatedJoint
-from firmware_py.emulator.physics import JointPhysics
 from firmware_py.emulator.scenario import Scenario
 from firmware_py.protocol import (
     Codec,
@@ -136,10 +135,7 @@ class EmulatorNode:
     def stick_encoder(self, node: int, stuck: bool = True) -> None:
         """Fault injection: joint ``node``'s encoder keeps its present reading (the alive
         counter goes on, the drive's velocity estimate decays to 0), or works again."""
-        ph = self._by_node[node].physics
-        if not isinstance(ph, JointPhysics):
-            raise ValueError("stick_encoder: only a single joint's encoder (not an arm's)")
-        ph.stick_encoder(stuck)
+        self._by_node[node].physics.stick_encoder(stuck)
 
     def set_effects(self, node: int | None = None, **switches: Any) -> None:
         """Switch effects on a running joint (all joints when ``node`` is None)."""
