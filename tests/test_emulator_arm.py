@@ -344,3 +344,25 @@ def test_a_stuck_encoder_on_an_arm_joint_keeps_its_reading_while_the_joint_moves
         rig.node.stick_encoder(2, stuck=False)
         rig.run(0.01, current=push)
         assert rig.latest[("Encoder", 2)]["position"] == pytest.approx(a.q[1], abs=1e-3)
+
+
+def test_an_arm_joints_lubricant_film_drags_as_the_single_joint_emulators_does() -> None:
+    """Joint 1 with a lubricant film (others on their brakes) follows a current step as the
+    single-joint emulator with that film and link inertia M₁₁(q) does, frame for frame; without
+    the film the same step runs faster (the comparison can tell)."""
+    q0 = np.array([0.0, 0.8, 0.5, 0.0, 0.0, 0.0])
+    arm = load_arm("jitri5").with_q_init(q0)
+    model = _loaded_model(arm, arm.payload_kg)
+    m11 = pin.crba(model, model.createData(), q0)[0, 0]
+    film = {"drag_Nm": 3.0, "reference_rad_s": 1.0, "thickness_exponent": 0.6}
+    joints = [j.only_effects() for j in arm.joints]
+    joints[0] = joints[0].with_effects(lubricant_film=film)
+    filmed = replace(arm.only_effects(), joints=tuple(joints))
+    single = filmed.joints[0].replace_joint(
+        link_mass_kg=0.0, link_com_m=0.0, link_inertia_com_kgm2=m11, payload_kg=0.0, q_init_rad=0.0
+    )
+    v_arm = _step_response(filmed, NODES)
+    v_one = _step_response(single, [1])
+    v_free = _step_response(arm.only_effects(), NODES)
+    assert np.abs(v_arm - v_one).max() < 0.02 * np.abs(v_one).max()
+    assert np.abs(v_free - v_arm).max() > 0.2 * np.abs(v_one).max()  # the film's drag shows

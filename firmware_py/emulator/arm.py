@@ -53,6 +53,7 @@ ARM_EFFECTS = (
     "temperature",
     "high_speed",
     "nonlinear_viscous",
+    "lubricant_film",
     "friction_curve",
     "presliding",
 )
@@ -414,6 +415,11 @@ class ArmPhysics:
         self.nv_on = any(x is not None for x in g)
         self.nv_c2 = _col(g, "quadratic_Nms2_rad2", 0.0)
         self.nv_c3 = _col(g, "cubic_Nms3_rad3", 0.0)
+        g = [e.get("lubricant_film") for e in E]
+        self.film_on = any(x is not None for x in g)
+        self.film_drag = _col(g, "drag_Nm", 0.0)
+        self.film_inv_vref = 1.0 / _col(g, "reference_rad_s", 1.0)
+        self.film_power = 1.0 - _col(g, "thickness_exponent", 0.0)
         g = [e.get("friction_curve") for e in E]
         self.curve_on = any(x is not None for x in g)
         self.curve = np.array([x["coefs_A"] if x else [0.0] * 4 for x in g], float)
@@ -544,6 +550,9 @@ class ArmPhysics:
         P[K.P_HSEXP] = self.hs_exp
         P[K.P_NVC2] = self.nv_c2
         P[K.P_NVC3] = self.nv_c3
+        P[K.P_FILMC] = self.film_drag
+        P[K.P_FILMIV] = self.film_inv_vref
+        P[K.P_FILMP] = self.film_power
         P[K.P_C1], P[K.P_C2], P[K.P_C3], P[K.P_C4] = self.curve.T
         P[K.P_CX] = self.curve_cx
         P[K.P_CSP] = self.curve_sp
@@ -640,6 +649,7 @@ class ArmPhysics:
                 self.curve_on,
                 self.cogging_on,
                 bool(self.comp.any()),
+                self.film_on,
             ],
             dtype=np.int64,
         )

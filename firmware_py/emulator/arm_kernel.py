@@ -78,8 +78,11 @@ from numba import njit
     P_HB,
     P_ESTUCK,
     P_EVAL,
+    P_FILMC,
+    P_FILMIV,
+    P_FILMP,
     N_P,
-) = range(53)
+) = range(56)
 
 # rows of the state matrix S; (S_Q, S_V) is the link, (S_QM, S_VM) the motor side of the gear
 # in link radians (the same numbers unless the joint's gear is compliant)
@@ -182,6 +185,7 @@ def substeps(
     curve_on = flags[5] != 0
     cog_on = flags[6] != 0
     comp_on = flags[7] != 0
+    film_on = flags[8] != 0
     n_obs = obs_j.shape[0]
     tau = np.zeros(nj)
     F = np.zeros(nj)
@@ -300,6 +304,13 @@ def substeps(
                 c3 = P[P_NVC3, k] * kv[k]
                 f += (c2 * av + c3 * v * v) * v
                 df += 2.0 * c2 * av + 3.0 * c3 * v * v
+            if film_on and av > 0.0:
+                # a lubricant film's drag, (|v|/v_ref)^power; its slope capped near rest
+                xf = av * P[P_FILMIV, k]
+                c = P[P_FILMC, k] * kv[k]
+                extra = c * xf ** P[P_FILMP, k]
+                f += extra if v > 0.0 else -extra
+                df += P[P_FILMP, k] * c * max(xf, 1e-4) ** (P[P_FILMP, k] - 1.0) * P[P_FILMIV, k]
             if curve_on:
                 x = av * P[P_CX, k]
                 fc += csc * (((P[P_C1, k] * x + P[P_C2, k]) * x + P[P_C3, k]) * x + P[P_C4, k])
