@@ -10,6 +10,8 @@ lock-step through ``firmware-py identify``.
 from __future__ import annotations
 
 import math
+import sys
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -31,6 +33,7 @@ from firmware_py.identification.arm_gravity import (
 from firmware_py.model.arm import ChainDynamics, PinocchioDynamics
 from firmware_py.model.arm_gravity import BaseGravity, GravityRegressor
 from firmware_py.model.urdf import ROBOT_DIR, load_chain
+from firmware_py.protocol import FrameKind, default_codec
 
 pytest.importorskip("pinocchio")
 
@@ -227,8 +230,16 @@ def test_arm_gravity_fits_csv_files_and_refuses_bad_input(
     assert len(err) == 1 and "--config" in err[0]
     assert main(["identify", "arm-gravity", "--config", "jitri5", "--data", files[0]]) == 2
     assert "do not excite" in capsys.readouterr().err
-    assert main(["identify", "excite", "--arm", "jitri5", "--config", "jitri5"]) == 2
-    assert "--sim" in capsys.readouterr().err
+    cfg = Path(load_config("jitri5").source).read_text()
+    model = Path(load_config("jitri5").model or "")
+    two = tmp_path / "jitri5_two_buses.toml"
+    two.write_text(
+        cfg.replace('"jitri5_model.toml"', f'"{model}"')
+        + '\n[[bus]]\nchannel = "a"\nnodes = [1, 2, 3]\n'
+        + '\n[[bus]]\nchannel = "b"\nnodes = [4, 5, 6]\n'
+    )
+    assert main(["identify", "excite", "--arm", "jitri5", "--config", str(two)]) == 2
+    assert "one bus" in capsys.readouterr().err
     assert main(["identify", "excite", "--sim", "--arm", "jitri5", "--config", "jitri5",
                  "--hold", "1", "2"]) == 2  # fmt: skip
     assert "6 angles" in capsys.readouterr().err
@@ -300,6 +311,118 @@ def test_one_joint_runs_while_the_others_are_held(tmp_path: Path) -> None:
         else:
             assert set(j["phase"][after].tolist()) == {"hold"}
             assert np.abs(j["q"][after] - hold[n - 1]).max() < math.radians(1.0)
+
+
+@pytest.mark.slow
+def test_one_joint_runs_on_a_live_bus_while_the_others_are_held(tmp_path: Path) -> None:
+    """The same run in real time: the emulated arm serves a virtual python-can bus from its
+    own thread (as a robot's drives would), ``identify`` drives it through -i/-c."""
+    import threading
+    import uuid
+
+    import can
+
+    from firmware_py.emulator import EmulatorNode
+    from firmware_py.emulator.arm import load_arm
+    from firmware_py.sim.lockstep import SWITCH_INTERVAL_S
+
+    chan = f"arm-live-{uuid.uuid4().hex[:10]}"
+    stop = threading.Event()
+    bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    # a shared 2-core machine stalls either thread for tens of ms: the drives (their watchdog,
+    # their feedback rate) and the daemon (its rate, its stale-feedback count) are set for that
+    arm = load_arm("jitri5").replace_drive(watchdog_ms=250.0, feedback_hz=250.0)
+    shipped = load_config("jitri5")
+    text = Path(str(shipped.source)).read_text()
+    text = text.replace('"jitri5_model.toml"', f'"{shipped.model}"')
+    text = text.replace("feedback_hz = 1000.0", "feedback_hz = 250.0")
+    config = tmp_path / "jitri5_live.toml"
+    config.write_text(text.replace("stale_cycles = 3", "stale_cycles = 25"))
+    emu = EmulatorNode(bus, arm, nodes=list(NODES))
+    thread = threading.Thread(target=emu.run_realtime, args=(stop,), daemon=True)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)  # two busy threads in one process (as sim does)
+    thread.start()
+    while emu.time < 0.5 and thread.is_alive():  # powered up before the run, as drives are
+        time.sleep(0.05)
+    hold = [0, 30, 30, 20, 30, 0]
+    try:
+        code = main(
+            [
+                "identify",
+                "excite",
+                "--arm",
+                "jitri5",
+                "--config",
+                str(config),
+                "-i",
+                "virtual",
+                "-c",
+                chan,
+                "--rate",
+                "125",
+                "--joint",
+                "6",
+                "--hold",
+                *map(str, hold),
+                "--seconds",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+            ]  # fmt: skip
+        )
+    finally:
+        sys.setswitchinterval(switch)
+        stop.set()
+        thread.join(5)
+        bus.shutdown()
+    assert code == 0
+    (csv,) = tmp_path.glob("excite-j6-*.csv")
+    s = read_csv(csv)
+    assert s.joints == list(NODES)
+    for n in NODES:
+        j = s.joint(n)
+        after = j["phase"] != "arm-approach"
+        if n == 6:
+            assert np.ptp(j["q"][j["phase"] == "excite"]) > math.radians(20)
+        else:
+            assert set(j["phase"][after].tolist()) == {"hold"}
+            assert np.abs(j["q"][after] - math.radians(hold[n - 1])).max() < math.radians(1.0)
+    # the capture is the bus's: setpoints to and feedback from every joint, python-can's reader
+    with can.LogReader(str(tmp_path / csv.name.replace(".csv", ".log"))) as log:
+        ids = {m.arbitration_id for m in log}
+    codec = default_codec()
+    for n in NODES:
+        assert codec.frame_id(FrameKind.SETPOINT, n) in ids
+        assert codec.frame_id(FrameKind.ENCODER, n) in ids
+
+
+def test_a_live_arm_run_with_nothing_on_the_bus_stops_at_the_startup_timeout(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    chan = f"arm-silent-{time.monotonic_ns()}"
+    code = main(
+        [
+            "identify",
+            "excite",
+            "--arm",
+            "jitri5",
+            "--config",
+            "jitri5",
+            "-i",
+            "virtual",
+            "-c",
+            chan,
+            "--joint",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ]  # fmt: skip
+    )
+    assert code == 1
+    assert "STARTUP_TIMEOUT" in capsys.readouterr().err
 
 
 SESSION = pytest.mark.xdist_group("arm-gravity-session")  # one worker runs the session once

@@ -12,9 +12,11 @@ Procedures (seed 000 = JITRI5 link, seed 001 = TEO shoulder):
                 --hold pose; fit the gravity base parameters from all joints' data; write the
                 identified URDF (docs/arm-identification.md). With --data CSV...: fit only.
 
-On an arm (--arm with --sim, and --config naming its [arm]): the procedure runs on --joint
-while every other joint is held at the --hold pose (PI loops + the arm model's gravity fed
-forward); the CSV holds every joint's rows (phase "hold" for the held ones).
+On an arm (--arm, and --config naming its [arm]): the procedure runs on --joint while every
+other joint is held at the --hold pose (PI loops + the arm model's gravity fed forward); the CSV
+holds every joint's rows (phase "hold" for the held ones). With --sim in lock-step against the
+emulated arm --arm; otherwise in real time on the config's bus or -i/-c (the arm is the
+config's; the moving joint may use its whole configured range on the way to the held pose).
 
 The joint is driven in current mode with position and velocity PI loops in the controller; the
 loop's limits and e-stop apply, and the experiment stops itself (current to zero) on an e-stop,
@@ -34,6 +36,7 @@ Examples:
   firmware-py identify excite --joint 1 --sim --scenario teo_shoulder --effect stribeck=on
   firmware-py identify excite --sim --arm jitri5 --config jitri5 --joint 3 --hold 0 30 30 20 30 0
   firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --seconds 10 --out runs/g
+  firmware-py identify excite --arm jitri5 --config jitri5 -i socketcan -c can0 --joint 2
   firmware-py identify arm-gravity --config jitri5 --data runs/g/excite-*.csv --out runs/g2
   firmware-py identify arm-gravity --config jitri5 --data runs/p/excite-*.csv --fit-payload
 """
@@ -86,7 +89,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     src.add_argument("--scenario", default="teo_shoulder", help="emulator scenario (--sim)")
     arm = p.add_argument_group("an arm")
-    arm.add_argument("--arm", help="emulated arm (--sim): a shipped arm (jitri5) or its TOML")
+    arm.add_argument(
+        "--arm",
+        help="run on an arm: with --sim the emulated arm (jitri5 or its TOML); live, the "
+        "config's arm",
+    )
     arm.add_argument(
         "--hold",
         type=float,

@@ -1,6 +1,7 @@
 """``firmware-py identify`` on a whole arm (``--arm``): procedures joint by joint with the other
 joints held, and ``arm-gravity``: the gravity base parameters from every joint's excitation,
-written as an identified URDF the daemon reads through ``[arm] urdf``.
+written as an identified URDF the daemon reads through ``[arm] urdf``. Lock-step against the
+emulated arm with ``--sim``; otherwise in real time on the config's bus (or -i/-c).
 
 Kept apart from the single-link command (``identify.py``), which calls in here when ``--arm``
 or ``arm-gravity`` is given.
@@ -12,6 +13,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -43,19 +45,30 @@ def run_arm(args: argparse.Namespace, options: object) -> int:
         cfg = load_config(args.config)
         if cfg.arm is None:
             raise ValueError(f"config {args.config} has no [arm] table")
+        cfg = cfg.with_overrides(rate_hz=args.rate, stale_cycles=args.stale_cycles)
         if args.procedure == "arm-gravity" and args.data:
             samples = [read_csv(p) for p in args.data]
             return _fit_and_write(args, cfg, samples)
-        if not args.sim:
-            raise ValueError(
-                "arm runs are lock-step only for now: give --sim (or --data CSV... to fit)"
-            )
-        from firmware_py.emulator.arm import load_arm
+        arm = None
+        if args.sim:
+            from firmware_py.emulator.arm import load_arm
 
-        arm = load_arm(args.arm or "jitri5")
-        if arm.n != len(cfg.nodes):
-            raise ValueError(f"arm {arm.name} has {arm.n} joints, config {len(cfg.nodes)}")
-        holds = _holds(args.hold, arm.n)
+            arm = load_arm(args.arm or "jitri5")
+            if arm.n != len(cfg.nodes):
+                raise ValueError(f"arm {arm.name} has {arm.n} joints, config {len(cfg.nodes)}")
+        else:  # the arm on a live bus: the config describes it (its [arm], joints, limits)
+            if len(cfg.bus_list) > 1:
+                raise ValueError(f"config {args.config}: an arm identification runs on one bus")
+            b = cfg.bus_list[0]
+            cfg = replace(
+                cfg,
+                buses=(),
+                interface=args.interface or b.interface,
+                channel=args.channel or b.channel,
+                bitrate=args.bitrate or b.bitrate,
+            )
+            print(f"live bus {cfg.interface}:{cfg.channel}: the arm of config {args.config}")
+        holds = _holds(args.hold, len(cfg.nodes))
         if args.out is None:
             args.out = default_out_dir(f"identify-{args.procedure}")
         args.out.mkdir(parents=True, exist_ok=True)
@@ -72,12 +85,14 @@ def run_arm(args: argparse.Namespace, options: object) -> int:
 def _one(args, cfg, arm, k: int, hold, options, procedure: str) -> int:  # noqa: ANN001
     from firmware_py.identification.arm import run_arm_joint
 
-    r = run_arm_joint(arm, cfg, k, hold, procedure, options, args.out, seed=args.seed)
+    r = run_arm_joint(arm, cfg, k, hold, procedure, options, args.out, seed=args.seed, rt=args.rt)
     held = math.degrees(r.max_hold_error_rad)
     print(f"capture: {r.capture}\nsamples: {r.csv} ({len(r.samples)} rows, every joint)")
     print(f"joint {r.node} ran {procedure}; the others held within {held:.3f}°")
     if r.aborted:
         print(f"ABORTED: {r.aborted}", file=sys.stderr)
+        if r.loop_report:
+            print(r.loop_report, file=sys.stderr)
         return 1
     if procedure == "arm-gravity":
         return 0
@@ -114,7 +129,9 @@ def _session(args, cfg, arm, holds, options) -> int:  # noqa: ANN001
             if not carries_gravity(dyn, k):
                 print(f"joint {node}: its axis is along gravity: no gravity to identify, skipped")
                 continue
-            r = run_arm_joint(arm, cfg, k, h, "excite", options, args.out, seed=args.seed)
+            r = run_arm_joint(
+                arm, cfg, k, h, "excite", options, args.out, seed=args.seed, rt=args.rt
+            )
             pose = " ".join(f"{math.degrees(x):.0f}" for x in h)
             print(
                 f"joint {node} excite at [{pose}]°: {r.csv.name}; others held within "

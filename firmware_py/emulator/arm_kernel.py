@@ -104,7 +104,7 @@ from numba import njit
 ) = range(17)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _solve(A: np.ndarray, b: np.ndarray, free: np.ndarray) -> np.ndarray:
     """x with x[~free] = 0 and A[free, free]·x[free] = b[free] (Gaussian elimination)."""
     n = b.shape[0]
@@ -146,7 +146,7 @@ def _solve(A: np.ndarray, b: np.ndarray, free: np.ndarray) -> np.ndarray:
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def substeps(
     n: int,
     dt: float,

@@ -270,6 +270,7 @@ class ArmRun:
     samples: Samples
     aborted: str | None
     max_hold_error_rad: float  # the most any held joint left its pose
+    loop_report: str = ""  # the daemon loop's timing report (live runs)
 
 
 def carries_gravity(dynamics: ArmDynamics, k: int, poses: int = 50, seed: int = 0) -> bool:
@@ -280,7 +281,7 @@ def carries_gravity(dynamics: ArmDynamics, k: int, poses: int = 50, seed: int = 
 
 
 def run_arm_joint(
-    arm: object,
+    arm: object | None,
     config: RobotConfig,
     k: int,
     hold: Sequence[float],
@@ -291,13 +292,15 @@ def run_arm_joint(
     swing: float = DEFAULT_SWING,
     seed: int = 0,
     progress: Callable[[float, float], None] | None = None,
+    rt: bool = False,
 ) -> ArmRun:
-    """Joint ``k`` (chain index) runs ``procedure`` in lock-step against the emulated ``arm``
-    (an ``ArmScenario``) while the others are held at ``hold``; the daemon's side is
+    """Joint ``k`` (chain index) runs ``procedure`` while the others are held at ``hold``:
+    in lock-step against the emulated ``arm`` (an ``ArmScenario``), or, with ``arm`` None, in
+    real time on ``config``'s bus (``rt`` as ``firmware-py run --rt``). The daemon's side is
     ``config`` (its ``[arm]``: the URDF and payload the controller believes, its joints' Kt,
     N, rotor inertia and limits). Writes <procedure>-j<node>-<tag>.csv and .log."""
     from firmware_py.identification.procedures import build
-    from firmware_py.identification.runner import experiment_limits, run_sim
+    from firmware_py.identification.runner import experiment_limits, run_live, run_sim
     from firmware_py.model.arm import make_dynamics
 
     a = config.arm
@@ -333,22 +336,39 @@ def run_arm_joint(
     )
     vmax = max(proc.max_speed, 1.0) + 1.0
     moving_lim = experiment_limits(exp, velocity=vmax, current=lim.current)
-    q0 = list(getattr(arm, "q_init_rad", None) or [0.0] * len(config.nodes))
+    if arm is not None:
+        q0 = list(getattr(arm, "q_init_rad", None) or [0.0] * len(config.nodes))
+        lo_start, hi_start = q0[k] - math.radians(1.0), q0[k] + math.radians(1.0)
+    else:  # a live arm starts wherever it stands: the approach may use the joint's whole range
+        q0 = list(hold)
+        lo_start, hi_start = lim.q_min, lim.q_max
     # the approach starts wherever the arm is: the loop's range covers that way too
     moving_lim = replace(
         moving_lim,
-        q_min=min(moving_lim.q_min, q0[k] - math.radians(1.0)),
-        q_max=max(moving_lim.q_max, q0[k] + math.radians(1.0)),
+        q_min=min(moving_lim.q_min, lo_start),
+        q_max=max(moving_lim.q_max, hi_start),
     )
     joints = tuple(
         replace(j, limits=moving_lim if j.node == node else j.limits) for j in config.joints
     )
-    cfg = replace(config, joints=joints, interface="virtual")
+    cfg = replace(config, joints=joints)
     out_dir.mkdir(parents=True, exist_ok=True)
     tag = "_".join(f"{x:+.2f}" for x in hold)
     stem = f"{procedure}-j{node}-{tag}"
     capture = out_dir / f"{stem}.log"
-    out = run_sim(arm, source, cfg, q_start_guess=q0, record=capture, progress=progress, seed=seed)  # type: ignore[arg-type]
+    if arm is None:
+        out = run_live(source, cfg, q_start_guess=q0, record=capture, progress=progress, rt=rt)  # type: ignore[arg-type]
+    else:
+        cfg = replace(cfg, interface="virtual")
+        out = run_sim(
+            arm,
+            source,  # type: ignore[arg-type]
+            cfg,
+            q_start_guess=q0,  # type: ignore[arg-type]
+            record=capture,
+            progress=progress,
+            seed=seed,
+        )
     csv = out_dir / f"{stem}.csv"
     write_csv(csv, out.samples)
     out.samples.source = str(csv)
@@ -361,4 +381,5 @@ def run_arm_joint(
         out.samples,
         out.aborted,
         float(source.max_hold_error.max()),
+        out.loop_report,
     )
