@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from firmware_py.model import TERM_TYPES, JointModel, Mode, ModelFile, make_term
 from firmware_py.model.compiled import TEMPLATES, NumpyModels, compile_models
+from firmware_py.model.compiled import lit as comp_lit
 from firmware_py.model.terms import Group
 
 # structural options worth exercising per term kind
@@ -112,3 +113,92 @@ def test_numpy_path_agrees_on_the_shipped_six_joints() -> None:
         want = [ms[n].command(q[k], qd[k], temp[k], mode, 0.5) for k, n in enumerate(ms)]
         np.testing.assert_allclose(NumpyModels(ms).command(q, qd, temp, mode, 0.5), want)
         assert compile_models(ms).command(q, qd, temp, mode, 0.5) == pytest.approx(want)
+
+
+# the templates as full products (no zero coefficient left out, no branch for the directional
+# Coulomb): the simplified ones must give the very same floats, sign of zero included
+def _full_gravity(t, x) -> str:
+    return f"({comp_lit(t.coefs[0])} * _cos(q) + {comp_lit(t.coefs[1])} * _sin(q))"
+
+
+def _full_coulomb(t, x) -> str:
+    sg = x.sign()
+    if getattr(t, "directional", False):
+        c0, c1 = comp_lit(t.coefs[0]), comp_lit(t.coefs[1])
+        return f"({c0} * _max({sg}, 0.0) + {c1} * _min({sg}, 0.0))"
+    return f"({comp_lit(t.coefs[0])} * {sg})"
+
+
+def _full_table(t, x) -> str:
+    bp, c, v = t.breakpoints, t.coefs, ("q" if t.axis == "q" else "qd")
+    segs = []
+    for k in range(len(bp) - 1):
+        w = f"(({v} - {comp_lit(bp[k])}) / {comp_lit(bp[k + 1] - bp[k])})"
+        seg = f"(1.0 - {w}) * {comp_lit(c[k])} + {w} * {comp_lit(c[k + 1])}"
+        segs.append(seg if k == len(bp) - 2 else f"{seg} if {v} < {comp_lit(bp[k + 1])} else")
+    return (
+        f"({comp_lit(c[0])} if {v} <= {comp_lit(bp[0])} else {comp_lit(c[-1])} if {v} >= "
+        f"{comp_lit(bp[-1])} else " + " ".join(segs) + ")"
+    )
+
+
+zeroish = st.one_of(st.sampled_from([0.0, -0.0, 0.0, 1.5, -0.7]), finite)
+sparse_terms = st.one_of(
+    st.builds(lambda a, b: ("gravity", {}, (a, b)), zeroish, zeroish),
+    st.builds(lambda a, b: ("coulomb", {"directional": True}, (a, b)), zeroish, zeroish),
+    st.builds(
+        lambda cs, g: (
+            "table",
+            {"axis": "qd", "breakpoints": (-2.0, -0.1, 0.0, 0.3, 2.0), "table_group": g},
+            cs,
+        ),
+        st.tuples(*[zeroish] * 5),
+        st.sampled_from(["friction", "static", "gravity"]),
+    ),
+)
+sparse_states = st.tuples(
+    st.one_of(st.floats(-3.2, 3.2), st.sampled_from([0.0, -0.0, math.nan])),
+    st.one_of(st.floats(-4.0, 4.0), st.sampled_from([0.0, -0.0, -0.1, 0.3, math.nan, math.inf])),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.lists(sparse_terms, min_size=1, max_size=4), min_size=1, max_size=3),
+    st.data(),
+    st.sampled_from(list(Mode)),
+)
+def test_simplified_templates_equal_the_full_products_bit_for_bit(joint_terms, data, mode) -> None:
+    import firmware_py.model.compiled as comp
+
+    ms = {}
+    for n, spec in enumerate(joint_terms):
+        ts = []
+        for effect, opts, coefs in spec:
+            t = make_term(effect, **opts)
+            t.coefs = np.array(coefs, dtype=float)
+            ts.append(t)
+        ms[n + 1] = JointModel(ts)
+    xs = [data.draw(sparse_states) for _ in ms]
+    w = [data.draw(st.sampled_from([0.0, 0.4, 1.0])) for _ in ms]
+    args = ([s[0] for s in xs], [s[1] for s in xs], [25.0] * len(ms), mode, 0.5, w)
+    saved = dict(comp.TEMPLATES)
+    try:
+        simplified = compile_models(ms)
+        comp.TEMPLATES.update(gravity=_full_gravity, coulomb=_full_coulomb, table=_full_table)
+        full = compile_models(ms)
+    finally:
+        comp.TEMPLATES.clear()
+        comp.TEMPLATES.update(saved)
+    assert simplified.generic_terms == full.generic_terms == []
+    try:
+        want = full.command(*args)
+    except ValueError:  # cos/sin of ±inf: the simplified code must raise as well
+        with pytest.raises(ValueError):
+            simplified.command(*args)
+        return
+    got = simplified.command(*args)
+    for g, f in zip(got, want, strict=True):
+        assert (math.isnan(g) and math.isnan(f)) or (
+            g == f and math.copysign(1.0, g) == math.copysign(1.0, f)
+        ), (g, f, simplified.source)

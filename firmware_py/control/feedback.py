@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import can
@@ -141,6 +141,38 @@ class FeedbackTable:
         if fast is not None and fast(msg.data, cycle):
             return
         self._use(fid, msg.data, cycle)
+
+    def drain(
+        self,
+        recv: Callable[[float], can.Message | None],
+        cycle: int,
+        seen: Callable[[can.Message], None] | None = None,
+    ) -> Exception | None:
+        """``ingest`` every frame ``recv(0.0)`` gives until it gives None, in one loop (the
+        cycle's drain: one call per frame fewer); ``seen`` gets each frame first (a recorder).
+        Returns the receive error that ended it (interface down, socket gone), else None."""
+        fast, generic = self._fast.get, self.ingest
+        taken = 0
+        try:
+            while True:
+                msg = recv(0.0)
+                if msg is None:
+                    return None
+                if seen is not None:
+                    seen(msg)
+                fn = fast(msg.arbitration_id)
+                if (
+                    fn is not None
+                    and not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id)
+                    and fn(msg.data, cycle)
+                ):
+                    taken += 1
+                else:
+                    generic(msg, cycle)
+        except (can.CanError, OSError) as e:
+            return e
+        finally:
+            self.frames += taken
 
     def ingest_raw(self, can_id: int, data: bytes, cycle: int) -> None:
         """The same for a frame read raw from SocketCAN: ``can_id`` with its flag bits."""

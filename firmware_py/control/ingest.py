@@ -51,41 +51,50 @@ def compile_ingest(
     if not need <= names:
         return None
     b = layout.crc_byte
+    # the bytes up to the CRC as locals, the CRC as one expression from the ID's register
+    crc = "C0"
+    for k in range(b):
+        crc = f"T[{crc} ^ b{k}]"
     lines = [
         "def ingest(data, cycle):",
         f"    if len(data) != {layout.dlc}:",
         "        return False",
+        f"    {', '.join(f'b{k}' for k in range(layout.dlc))}, = data",
+        f"    if {crc} ^ 255 != b{b}:",
+        "        return False",
+        "    raw = int.from_bytes(data, 'little')",
     ]
-    if b == 0:
-        lines.append("    c = C0")
-    for k in range(b):
-        lines.append(f"    c = T[{'C0' if k == 0 else 'c'} ^ data[{k}]]")
-    lines += [f"    if c ^ 255 != data[{b}]:", "        return False"]
-    lines.append("    raw = int.from_bytes(data, 'little')")
     consts: dict[str, object] = {"T": CRC8_TABLE, "C0": id_crc_state(layout.frame_id)}
+    direct_counter = False
     for k, s in enumerate(layout.signals):
         if s.name == "crc":
             continue
-        lines.append(f"    r = (raw >> {s.start}) & {s.mask}")
+        r = f"((raw >> {s.start}) & {s.mask})" if s.start else f"(raw & {s.mask})"
         r_lo, r_hi = 0, s.mask
-        if s.signed:
+        if s.signed:  # two's complement without a branch: (r ^ sign) - sign
             sign = 1 << (s.length - 1)
-            lines += [f"    if r & {sign}:", f"        r -= {sign << 1}"]
+            r = f"(({r} ^ {sign}) - {sign})"
             r_lo, r_hi = -sign, sign - 1
         if s.name == "counter" and s.scale == 1.0 and s.offset == 0.0:
-            lines.append("    s_counter = r")  # int(r * 1.0 + 0.0) is r
+            lines.append(f"    counter = {r}")  # int(r * 1.0 + 0.0) is r
+            direct_counter = True
+            value = "counter"
         else:
+            # r * scale + 0.0 is r * scale bit for bit when the scale is positive (an int r
+            # of 0 gives +0.0 either way): the add is left out then
             consts[f"sc{k}"], consts[f"of{k}"] = s.scale, s.offset
-            lines.append(f"    s_{s.name} = r * sc{k} + of{k}")
+            add = "" if s.offset == 0.0 and s.scale > 0.0 else f" + of{k}"
+            lines.append(f"    s_{s.name} = {r} * sc{k}{add}")
+            value = f"s_{s.name}"
         lt, ht = s.minimum - RANGE_TOLERANCE, s.maximum + RANGE_TOLERANCE
         ends = (r_lo * s.scale + s.offset, r_hi * s.scale + s.offset)
         if not (lt <= min(ends) and max(ends) <= ht):  # else no raw value can leave the range
             consts[f"lt{k}"], consts[f"ht{k}"] = lt, ht
-            lines += [f"    if not lt{k} <= s_{s.name} <= ht{k}:", "        return False"]
+            lines += [f"    if not lt{k} <= {value} <= ht{k}:", "        return False"]
     modulo = COUNTER_MODULO[kind]
     attr = "current_counter" if kind == FrameKind.CURRENT else "encoder_counter"
     lines += [
-        "    counter = int(s_counter)" if "s_counter = r" not in lines else "    counter = r",
+        *(() if direct_counter else ("    counter = int(s_counter)",)),
         f"    last = j.{attr}",
         "    step = 1",
         "    if last >= 0:",

@@ -38,6 +38,17 @@ from firmware_py.protocol.enums import ESTOP_SOURCE_CONTROLLER
 ESTOP_REPEAT_S = 0.1  # while latched, the e-stop is re-broadcast this often (drives that reboot)
 CLEAR_FAULT_EVERY_S = 0.05  # while waiting, latched drives are asked to clear this often
 DISABLE_CYCLES = 3  # disable setpoints sent at the end of a ramp-down
+# python-can buses whose ``send`` copies (virtual: a deep copy per receiver) or serialises
+# (UDP multicast, SocketCAN) the frame before it returns and keep nothing: the packed layouts
+# refill the same Message objects every cycle on these (exact types; anything else, or a
+# recorder, which keeps the objects it is given, gets new ones)
+COPYING_BUSES = frozenset(
+    (
+        "can.interfaces.virtual.VirtualBus",
+        "can.interfaces.udp_multicast.bus.UdpMulticastBus",
+        "can.interfaces.socketcan.socketcan.SocketcanBus",
+    )
+)
 
 
 class Recorder(Protocol):
@@ -88,11 +99,15 @@ class ControlLoop:
         self.source = source
         self.codec = codec or default_codec()
         self.recorder = recorder
+        self._seen: Callable[[can.Message], None] | None = (
+            None if recorder is None else lambda msg: recorder.add(msg, rx=True)
+        )
         self.nodes = config.nodes
         self.table = FeedbackTable(
             self.nodes, self.codec, config.feedback_hz or config.rate_hz, config.rate_hz
         )
         self._pack = SetpointPacker(self.codec, self.nodes)
+        self._joint_list = [self.table.joints[n] for n in self.nodes]
         # packed layouts: setpoints are collected per cycle, then sent a group per frame
         self._group = (
             GroupPacker(self.codec, self.nodes, config.layout)
@@ -100,6 +115,8 @@ class ControlLoop:
             else None
         )
         self._pending: dict[int, float] = {}
+        kind = f"{type(bus).__module__}.{type(bus).__qualname__}"
+        self._refill = recorder is None and kind in COPYING_BUSES
         self.safety = Safety(config)
         self.cycle_index = 0
         self.phase = _WAITING
@@ -167,20 +184,9 @@ class ControlLoop:
                 self._bus_fault(f"receive failed: {self.raw.recv_error}")
                 self.raw.recv_error = None
             return
-        recv = self.bus.recv
-        ingest = self.table.ingest
-        rec = self.recorder
-        while True:
-            try:
-                msg = recv(0.0)
-            except (can.CanError, OSError) as e:  # interface down, socket gone
-                self._bus_fault(f"receive failed: {e}")
-                return
-            if msg is None:
-                return
-            if rec is not None:
-                rec.add(msg, rx=True)
-            ingest(msg, n)
+        err = self.table.drain(self.bus.recv, n, self._seen)
+        if err is not None:  # interface down, socket gone
+            self._bus_fault(f"receive failed: {err}")
 
     def _handle_estops(self, n: int) -> None:
         if not self.table.estops:  # the common case: no list swapped every cycle
@@ -283,6 +289,12 @@ class ControlLoop:
     def _stuck_check(self) -> bool:
         """The stuck-encoder check on the current sent last cycle (what the drive's latest
         measurement answers); True when it tripped now."""
+        for j in self._joint_list:
+            if j.frozen:
+                break
+        else:  # nothing frozen: check_stuck would only reset the counts, unless one counts
+            if not any(self.safety.stuck.values()):
+                return False
         joints = self.table.joints
         sent = {
             n: self.last_cmd[n]
@@ -328,7 +340,9 @@ class ControlLoop:
             for fid, fd, data in self._group.payloads(self._pending, mode):
                 self._send_raw(fid, data, fd)
         else:
-            for msg in self._group.messages(self._pending, mode):
+            group = self._group
+            msgs = (group.refill if self._refill else group.messages)(self._pending, mode)
+            for msg in msgs:
                 self._send(msg)
         self._pending.clear()
 

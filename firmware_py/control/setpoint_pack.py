@@ -4,6 +4,8 @@ of the generic ``Codec.setpoint``. A property test checks both give the same byt
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+
 import can
 
 from firmware_py.protocol import Codec, FrameKind
@@ -105,9 +107,30 @@ class GroupPacker:
             for lay, _, _ in lays
         ]
         self.counters = [0] * len(self.frames)
+        self._fn = self._compile()
+        self._reused = [
+            can.Message(
+                arbitration_id=fid,
+                is_extended_id=False,
+                is_fd=fd,
+                bitrate_switch=fd,
+                data=bytearray(dlc),
+                check=False,
+            )
+            for fid, dlc, fd, _, _ in self.frames
+        ]
+        self._refill = self._compile(self._reused)
 
-    def payloads(self, currents: dict[int, float], mode: int) -> list[tuple[int, bool, bytes]]:
-        """(ID, is_fd, payload) per frame; currents outside a slot's range are clamped."""
+    def payloads(self, currents: Mapping[int, float], mode: int) -> list[tuple[int, bool, bytes]]:
+        """(ID, is_fd, payload) per frame; currents outside a slot's range are clamped.
+        Straight-line code generated from the plan (``_compile``); ``payloads_loop`` is the
+        same computation as a loop, which a property test holds it to."""
+        return self._fn(currents, mode)  # type: ignore[no-any-return]
+
+    def payloads_loop(
+        self, currents: Mapping[int, float], mode: int
+    ) -> list[tuple[int, bool, bytes]]:
+        """``payloads`` as a loop over the plan: the reference the compiled code is held to."""
         out = []
         counters, masks, tail = self.counters, self._masks, self._tail
         m = mode & 1
@@ -128,7 +151,50 @@ class GroupPacker:
             out.append((fid, fd, body + bytes((crc ^ 0xFF,)) + pad))
         return out
 
-    def messages(self, currents: dict[int, float], mode: int) -> list[can.Message]:
+    def _compile(self, into: list[can.Message] | None = None) -> Callable[..., object]:
+        """One function for every frame of the plan: no loop over frames or slots, the plan's
+        numbers as constants, the CRC unrolled from the ID's register, the CRC byte and the
+        zero padding put in with the body in one ``to_bytes``. It returns the payloads, or,
+        given ``into`` (a Message per frame), writes them into those and returns the list."""
+        ns: dict[str, object] = {"T": CRC8_TABLE, "K": self.counters, "round": round, "M": into}
+        lines = ["def payloads(currents, m):", "    get = currents.get", "    m &= 1"]
+        made = []
+        for k, (fid, dlc, fd, slots, c_start) in enumerate(self.frames):
+            b, crc0, _ = self._tail[k]
+            mbits = 0
+            for _, _, m_start in slots:
+                mbits |= 1 << m_start
+            lines += [
+                f"    c = K[{k}] = (K[{k}] + 1) & {self._masks[k]}",
+                f"    raw = c << {c_start} | m * {mbits}",
+            ]
+            for s, (node, (start, mask, scale, offset, lo, hi), _) in enumerate(slots):
+                v = f"{k}_{s}"
+                ns[f"LO{v}"], ns[f"HI{v}"], ns[f"SC{v}"], ns[f"OF{v}"] = lo, hi, scale, offset
+                lines += [
+                    f"    i = get({node}, 0.0)",
+                    f"    if i < LO{v}:",
+                    f"        i = LO{v}",
+                    f"    elif i > HI{v}:",
+                    f"        i = HI{v}",
+                    f"    raw |= (round((i - OF{v}) / SC{v}) & {mask}) << {start}",
+                ]
+            lines.append(f"    body = raw.to_bytes({b}, 'little')")
+            lines.append(f"    c = {crc0}")
+            lines += [f"    c = T[c ^ body[{x}]]" for x in range(b)]
+            payload = f"(raw | (c ^ 255) << {8 * b}).to_bytes({dlc}, 'little')"
+            if into is None:
+                lines.append(f"    p{k} = {payload}")
+                made.append(f"({fid}, {fd}, p{k})")
+            else:
+                ns[f"D{k}"] = into[k].data
+                lines.append(f"    D{k}[:] = {payload}")
+        lines.append(f"    return [{', '.join(made)}]" if into is None else "    return M")
+        exec("\n".join(lines), ns)  # noqa: S102 - source built above from the DBC layout
+        return ns["payloads"]  # type: ignore[return-value]
+
+    def messages(self, currents: Mapping[int, float], mode: int) -> list[can.Message]:
+        """The frames as new ``can.Message`` objects."""
         return [
             can.Message(
                 arbitration_id=fid,
@@ -140,6 +206,12 @@ class GroupPacker:
             )
             for fid, fd, data in self.payloads(currents, mode)
         ]
+
+    def refill(self, currents: Mapping[int, float], mode: int) -> list[can.Message]:
+        """The frames in the same ``can.Message`` objects every call, payloads written in
+        place: for a bus that copies or serialises a frame in ``send`` and keeps nothing
+        (the caller decides; a recorder keeps the objects it is given)."""
+        return self._refill(currents, mode)  # type: ignore[no-any-return]
 
     def limits(self) -> dict[int, float]:
         """The largest current magnitude each node's slot can carry [A]."""

@@ -75,13 +75,24 @@ def _offset(t: Term, x: _Ctx) -> str:
 
 
 def _gravity(t: Term, x: _Ctx) -> str:
+    # a zero coefficient's product is ±0.0 and leaves the other one unchanged (the ``0.0 +``
+    # that starts ``ig`` makes any zero +0.0): it is left out when the other is not zero
+    a, b = float(t.coefs[0]), float(t.coefs[1])
+    if a == 0.0 and b != 0.0:
+        return f"({_c(t, 1)} * _sin(q))"
+    if b == 0.0 and a != 0.0:
+        return f"({_c(t, 0)} * _cos(q))"
     return f"({_c(t, 0)} * _cos(q) + {_c(t, 1)} * _sin(q))"
 
 
 def _coulomb(t: Term, x: _Ctx) -> str:
     sg = x.sign()
     if getattr(t, "directional", False):
-        return f"({_c(t, 0)} * _max({sg}, 0.0) + {_c(t, 1)} * _min({sg}, 0.0))"
+        if not (math.isfinite(t.coefs[0]) and math.isfinite(t.coefs[1])):  # inf·0 is NaN
+            return f"({_c(t, 0)} * _max({sg}, 0.0) + {_c(t, 1)} * _min({sg}, 0.0))"
+        # c+·max(s, 0) + c−·min(s, 0) for s in {−1, 0, 1} (never −0.0 or NaN: ``x.sign``) is
+        # the one product a branch picks, up to a zero's sign that the group's ``0.0 +`` drops
+        return f"({_c(t, 0)} * {sg} if {sg} > 0.0 else {_c(t, 1)} * {sg})"
     return f"({_c(t, 0)} * {sg})"
 
 
@@ -147,8 +158,16 @@ def _table(t: Term, x: _Ctx) -> str | None:
     v = "q" if t.axis == "q" else "qd"  # type: ignore[attr-defined]
     segs = []
     for k in range(len(bp) - 1):
-        w = f"(({v} - {lit(bp[k])}) / {lit(bp[k + 1] - bp[k])})"
+        # x - 0.0 is x bit for bit (also -0.0, NaN, ±inf); a zero coefficient's product is ±0.0,
+        # which adding to the other leaves unchanged up to a zero's sign (dropped by ``0.0 +``)
+        off = f"{v} - {lit(bp[k])}" if bp[k] != 0.0 else v
+        w = f"(({off}) / {lit(bp[k + 1] - bp[k])})"
+        lo, hi = float(t.coefs[k]), float(t.coefs[k + 1])
         seg = f"(1.0 - {w}) * {_c(t, k)} + {w} * {_c(t, k + 1)}"
+        if lo == 0.0 and hi != 0.0:
+            seg = f"{w} * {_c(t, k + 1)}"
+        elif hi == 0.0 and lo != 0.0:
+            seg = f"(1.0 - {w}) * {_c(t, k)}"
         segs.append(seg if k == len(bp) - 2 else f"{seg} if {v} < {lit(bp[k + 1])} else")
     return (
         f"({_c(t, 0)} if {v} <= {lit(bp[0])} else {_c(t, len(bp) - 1)} if {v} >= "
