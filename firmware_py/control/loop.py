@@ -296,6 +296,11 @@ class ControlLoop:
             if not any(self.safety.stuck.values()):
                 return False
         joints = self.table.joints
+        if self.safety.emf_plan:  # the back-EMF check, at each joint's new Bridge frame
+            trip = self.safety.check_emf(self.cycle_index, joints)
+            if trip is not None:
+                self._on_trip(trip)
+                return True
         sent = {
             n: self.last_cmd[n]
             for n in self.nodes
