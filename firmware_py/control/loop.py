@@ -289,18 +289,18 @@ class ControlLoop:
     def _stuck_check(self) -> bool:
         """The stuck-encoder check on the current sent last cycle (what the drive's latest
         measurement answers); True when it tripped now."""
-        for j in self._joint_list:
-            if j.frozen:
-                break
-        else:  # nothing frozen: check_stuck would only reset the counts, unless one counts
-            if not any(self.safety.stuck.values()):
-                return False
         joints = self.table.joints
         if self.safety.emf_plan:  # the back-EMF check, at each joint's new Bridge frame
             trip = self.safety.check_emf(self.cycle_index, joints)
             if trip is not None:
                 self._on_trip(trip)
                 return True
+        for j in self._joint_list:
+            if j.frozen:
+                break
+        else:  # nothing frozen: check_stuck would only reset the counts, unless one counts
+            if not any(self.safety.stuck.values()):
+                return False
         sent = {
             n: self.last_cmd[n]
             for n in self.nodes
