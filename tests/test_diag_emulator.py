@@ -1,12 +1,11 @@
 """Diagnosis on emulator data with one hidden effect, each simulated in the emulator's own
 physical form (stiction and a Stribeck curve, tooth-load friction, motor-angle cogging, grease
-thinning as the winding warms, churning past a speed knee, a lubricant film's drag), run
-through the identification experiments in lock-step with the daemon. The base is offset,
-gravity, coulomb, viscous and inertia (a moving joint has inertia: the emulator's link is a
-real mass), less the hidden
-effect when it is one of them; the verdict must be the hidden effect; adding it and refitting
-with the project's fit must bring the held-out RMS down by half and to the noise floor, with
-nothing left to add.
+thinning as the winding warms, churning past a speed knee, a lubricant film's drag, friction
+of lifting), run through the identification experiments in lock-step with the daemon. The base
+is offset, gravity, coulomb, viscous and inertia (a moving joint has inertia: the emulator's
+link is a real mass), less the hidden effect when it is one of them; the verdict must be the
+hidden effect; adding it and refitting with the project's fit must bring the held-out RMS down
+by half and to the noise floor, with nothing left to add.
 
 Choices of the data, all physical:
 - The Hall sensor noise is 30 mA per 10 kHz sub-step, as real sensors have (tens of mA), not the
@@ -34,13 +33,17 @@ from firmware_py.identification.source import ExperimentSource, Range
 from firmware_py.model.model import JointModel
 from firmware_py.sim.lockstep import run_lockstep
 
-pytestmark = pytest.mark.slow  # 9 datasets of 15–24 s lock-step: ~1 min of CPU in all
+pytestmark = pytest.mark.slow  # 10 datasets of 15–24 s lock-step: ~1 min of CPU in all
 
 BASE4 = ["offset", "gravity", "coulomb", "viscous"]
 BASE5 = [*BASE4, "inertia"]
 HALL_NOISE_A = 0.03
 RANGE = Range(-1.2, 1.2)
-EMULATOR_NAME = {"viscous_nonlinear": "high_speed", "viscous_sublinear": "lubricant_film"}
+EMULATOR_NAME = {
+    "viscous_nonlinear": "high_speed",
+    "viscous_sublinear": "lubricant_film",
+    "against_gravity": "lifting_friction",
+}
 CRUISES = ("*-ccw", "*-cw")  # every constant-speed stretch of a sweep, never a ramp
 
 
@@ -64,6 +67,9 @@ STRIBECK_SPEEDS = (0.015, 0.025, 0.04, 0.06, 0.1, 0.16, 0.25, 0.4)
 FAST_SPEEDS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 WIDE_SPEEDS = (0.3, 0.6, 1.0, 1.5)  # long cruises over half the range: gravity load varies
 LOG_SPEEDS = (0.02, 0.04, 0.08, 0.15, 0.3, 0.6, 1.0)  # a friction curve's shape over decades
+# both ways through the angle where gravity changes sign, slowly: the speed loop's transient
+# after the lifting friction's step (q̈ the estimate smooths) then spans little of the range
+LIFT_SPEEDS = (0.1, 0.2, 0.35, 0.5)
 
 
 def _segments(hidden: str | None) -> list:
@@ -79,6 +85,10 @@ def _segments(hidden: str | None) -> list:
     if hidden == "stribeck":
         return speed_sweep(
             STRIBECK_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.02, accel=2.0, cycles=1
+        )
+    if hidden == "against_gravity":
+        return speed_sweep(
+            LIFT_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.5, accel=4.0, cycles=1
         )
     if hidden == "viscous_sublinear":
         return speed_sweep(
@@ -130,6 +140,7 @@ HIDDEN = [
     "inertia",
     "viscous_nonlinear",
     "viscous_sublinear",
+    "against_gravity",
 ]
 
 

@@ -198,6 +198,16 @@ def test_viscous_nonlinear_is_odd_and_grows_past_a_speed() -> None:
     assert abs(d[0]) < 0.01 and 0.1 < d[1] < 0.25 and d[2] == pytest.approx(-d[1])
 
 
+def test_against_gravity_adds_friction_only_while_lifting() -> None:
+    p = joint_parameters("against_gravity", 0)
+    v = np.array([0.5, -0.5, 0.5, -0.5])
+    phi = np.array([1.0, 1.0, -0.3, -0.3])  # above / below hanging: gravity pulls either way
+    d = (_friction(p, "against_gravity", v, phi=phi) - _friction(p, None, v, phi=phi)) / K_LINK
+    lift = (p["lift_c"] + 0.5 * p["lift_b"]) / K_LINK
+    assert d[0] == pytest.approx(lift) and d[1] == 0.0  # up at phi = 1 lifts, down lowers
+    assert d[2] == 0.0 and d[3] == pytest.approx(-lift)
+
+
 def test_viscous_sublinear_is_odd_and_rises_less_than_linearly() -> None:
     p = joint_parameters("viscous_sublinear", 0)
     v = np.array([0.01, 0.1, 1.0, -1.0])

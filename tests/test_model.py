@@ -33,6 +33,7 @@ VOCABULARY = [
     "viscous",
     "stribeck",
     "load_friction",
+    "against_gravity",
     "cogging",
     "temperature",
     "inertia",
@@ -66,7 +67,7 @@ def test_vocabulary_is_complete() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(
-    effect=st.sampled_from(VOCABULARY + ["coulomb_gravity_poly", "against_gravity"]),
+    effect=st.sampled_from(VOCABULARY + ["coulomb_gravity_poly"]),
     q=st.floats(-3, 3),
     qd=st.floats(-2, 2),
     temp=st.floats(0, 80),

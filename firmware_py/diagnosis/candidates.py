@@ -29,6 +29,7 @@ VOCABULARY = (
     "viscous",
     "stribeck",
     "load_friction",
+    "against_gravity",
     "cogging",
     "temperature",
     "inertia",
@@ -37,7 +38,7 @@ VOCABULARY = (
     "viscous_sublinear",
     "presliding",
 )
-NEEDS_GRAVITY = ("load_friction",)
+NEEDS_GRAVITY = ("load_friction", "against_gravity")
 MIN_REVERSALS = 3  # pre-sliding shows only at velocity reversals
 MIN_TEMP_RANGE_C = 0.5
 MAX_HARMONICS = 4
@@ -59,6 +60,16 @@ CONFUSABLE: dict[frozenset[str], str] = {
     ),
     frozenset({"load_friction", "coulomb"}): (
         "move at the same speed at angles with small and large gravity load"
+    ),
+    frozenset({"against_gravity", "load_friction"}): (
+        "move both ways at the same angles: friction of lifting alone differs by the sign of "
+        "q̇·g, tooth-load friction by |g| alone"
+    ),
+    frozenset({"against_gravity", "coulomb"}): (
+        "move both ways through the angle where gravity changes sign"
+    ),
+    frozenset({"against_gravity", "gravity"}): (
+        "move both ways through the angle where gravity changes sign"
     ),
     frozenset({"temperature", "viscous"}): "repeat the same experiment cold and warm",
     frozenset({"temperature", "coulomb"}): "repeat the same experiment cold and warm",
@@ -137,6 +148,9 @@ class Prepared:
     term: Term
     n_searched: int  # nonlinear parameters chosen from the data (count in the BIC)
     note: str
+    # the analysed rows' state the term's columns are computed on, when not the base's: a term
+    # that sees the gravity current sees the one fitted with it (see ``diagnose``)
+    state: Mapping[str, np.ndarray] | None = None
 
 
 def _stribeck(searcher: Searcher) -> Prepared:
@@ -191,6 +205,8 @@ def physical(effect: str, coefs: np.ndarray) -> str | None:
         return "friction falling with speed: that is not churning (Stribeck's shape, or another)"
     if effect == "viscous_sublinear" and coefs.size and float(coefs[0]) < 0:
         return "a friction rise that steepens with speed: not a lubricant film"
+    if effect == "against_gravity" and coefs.size and float(coefs[-1]) < 0:
+        return "less friction while lifting than while lowering: not the tooth load of lifting"
     if effect == "load_friction" and coefs.size and float(coefs[0]) < 0:
         return "friction falling with the load: not tooth friction"
     if effect == "stribeck" and coefs.size and float(coefs[0]) < 0:
@@ -291,6 +307,8 @@ def prepare(
         return _viscous_sublinear(searcher)
     if effect == "presliding":
         return _presliding(searcher)
+    if effect == "against_gravity":  # the tooth load of lifting, without seed 001's c_q·q
+        return Prepared(make_term("against_gravity", position=False), 0, "")
     if effect == "temperature":
         temp = np.asarray(state["temp"], float)
         t0 = float(np.mean(temp[: max(1, len(temp) // 100)]))

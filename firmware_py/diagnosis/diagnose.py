@@ -259,8 +259,18 @@ def _analyse(
             inertia = model.term("inertia")
             j = float(abs(inertia.coefs[0])) if inertia is not None else 0.0
             prepared.append(prepare(effect, searcher, s, spectrum, shortfall, j, sel.urdf))
+    if "gravity" in model.effects:
+        for p in prepared:
+            if p.term.uses_ig:  # its columns on the gravity current fitted with it, in passes
+                trial = JointModel([*(t.copy() for t in model.terms), p.term.copy()])
+                _, _, s_c = fit_structure(trial, s, y, sel.rows, bounds)
+                p.state = {k: v[sel.rows] for k, v in s_c.items()}
     extras = [
-        (p.term.regressors(s)[sel.rows] if p.term.path_dependent else p.term.regressors(kept))
+        (
+            p.term.regressors(s)[sel.rows]
+            if p.term.path_dependent
+            else p.term.regressors(kept if p.state is None else p.state)
+        )
         for p in prepared
     ]
     cols_of: list[list[int]] = []
@@ -269,10 +279,15 @@ def _analyse(
         cols_of.append(list(range(col, col + e.shape[1])))
         col += e.shape[1]
     big = g0.extend(x0, extras, y, bounds) if extras else g0
-    theta_all = big.unscale(big.fit())
-    r_rich = y - x0 @ theta_all[:p0]
-    for e, cols in zip(extras, cols_of, strict=True):
-        r_rich -= e @ theta_all[cols]
+    # the residual's whiteness and floor: of the base with every candidate that fits as the
+    # effect it is named after (a refused fit would whiten it for the others' gates)
+    rich_cols = list(range(p0))
+    for prep, cols in zip(prepared, cols_of, strict=True):
+        both = rich_cols[:p0] + cols
+        if physical(prep.term.effect, big.unscale(big.fit(both), both)[p0:]) is None:
+            rich_cols += cols
+    x_all = np.column_stack([x0, *extras]) if extras else x0
+    r_rich = y - x_all[:, rich_cols] @ big.unscale(big.fit(rich_cols), rich_cols)
     n_eff = min(effective_samples(r_rich), float(n))
     floor = noise_floor(r_rich, kept["t"], bounds, speed=kept["qd"])
 

@@ -15,6 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from firmware_py.model.model import JointModel
 from firmware_py.model.terms import Group
@@ -176,6 +177,66 @@ def _keep_unexcited(model: JointModel, x: np.ndarray, before: list[np.ndarray]) 
         col += k
 
 
+IG_START_ANGLES = 12  # where the link may be vertical: starts of the gravity-current passes
+
+
+def _best_ig_start(
+    model: JointModel,
+    s: Mapping[str, np.ndarray],
+    y: np.ndarray,
+    rows: np.ndarray | None,
+    bounds: Sequence[slice],
+) -> np.ndarray:
+    """The gravity current to start the passes from. Friction that switches with the sign of
+    q̇·g (lifting only) is absorbed in part by a fit of gravity without it, which moves the
+    angle where gravity changes sign, and passes started there keep that angle. So for a
+    single link's a·cos q + b·sin q, starts with the sign change at angles across the data's
+    range are tried, each oriented as the gravity fitted without that friction (lifting-only
+    friction and lowering-only friction of the opposite sign fit alike, beside Coulomb and
+    viscous: the orientation keeps "lifting" lifting), and the one whose first pass fits best
+    is kept; that gravity itself is one of them."""
+    from firmware_py.model.terms import Gravity
+
+    zero = np.zeros(len(s["q"]))
+    grav = [t for t in model.terms if t.group is Group.GRAVITY]
+    if len(grav) != 1 or not isinstance(grav[0], Gravity):
+        return zero
+
+    def first_pass(ig: np.ndarray) -> tuple[float, np.ndarray]:
+        x = design(model, {**s, "ig": ig}, rows)
+        gram = BlockGram.build(x, y, bounds)
+        theta = gram.unscale(gram.fit())
+        return gram.insample_sse(), theta
+
+    trial = JointModel([t.copy() for t in model.terms])
+    best_sse, theta = first_pass(zero)
+    set_coefs(trial, theta)
+    q = np.asarray(s["q"], float)
+    best = trial.gravity_current(q, s)
+    qr = q if rows is None else q[rows]
+    lo, hi = np.quantile(qr, [0.02, 0.98])
+    oriented = best.copy()
+
+    def start(q0: float) -> np.ndarray:
+        ig = np.sin(q - q0)
+        return ig if float(np.dot(ig, oriented)) >= 0 else -ig
+
+    grid = np.linspace(lo, hi, IG_START_ANGLES)
+    costs = [first_pass(start(q0))[0] for q0 in grid]
+    k = int(np.argmin(costs))
+    if costs[k] < best_sse:  # a switch that sharp needs the angle finer than the grid
+        step = grid[1] - grid[0]
+        res = minimize_scalar(
+            lambda u: first_pass(start(u))[0],
+            bounds=(grid[k] - step, grid[k] + step),
+            method="bounded",
+            options={"xatol": 1e-4},
+        )
+        q0 = float(res.x) if res.fun < costs[k] else float(grid[k])
+        best = start(q0)
+    return best
+
+
 def fit_structure(
     model: JointModel,
     state: Mapping[str, np.ndarray],
@@ -192,11 +253,24 @@ def fit_structure(
         s["ig"] = np.zeros(len(s["q"]))
     passes = IG_PASSES if own_gravity and any(t.uses_ig for t in model.terms) else 1
     kept = [t.coefs.copy() for t in model.terms]
+    if passes > 1:
+        s["ig"] = _best_ig_start(model, s, y, rows, bounds)
+    best: tuple[float, np.ndarray, BlockGram, list[np.ndarray], np.ndarray] | None = None
     for _ in range(passes):
+        ig_in = s["ig"]
         x = design(model, s, rows)
         gram = BlockGram.build(x, y, bounds)
         set_coefs(model, gram.unscale(gram.fit()))
         _keep_unexcited(model, x, kept)
+        sse = gram.insample_sse() if passes > 1 else 0.0
+        if best is not None and sse >= best[0]:
+            # a switch as sharp as lifting-only friction can make the passes run away from
+            # where the gravity current and the friction agree: keep the best pass
+            _, x, gram, coefs, s["ig"] = best
+            for t, c in zip(model.terms, coefs, strict=True):
+                t.coefs = c
+            return x, gram, s
+        best = (sse, x, gram, [t.coefs.copy() for t in model.terms], ig_in)
         if own_gravity:
             s["ig"] = model.gravity_current(s["q"], s)
     return x, gram, s

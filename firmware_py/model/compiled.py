@@ -136,6 +136,8 @@ def _coulomb_gravity_poly(t: Term, x: _Ctx) -> str:
 
 def _against_gravity(t: Term, x: _Ctx) -> str:
     sg = x.sign()
+    if not t.position:  # type: ignore[attr-defined]
+        return f"(0.0 if qd * ig <= 0 else {_c(t, 0)} * qd + {_c(t, 1)} * {sg})"
     return f"(0.0 if qd * ig <= 0 else {_c(t, 0)} * qd + {_c(t, 1)} * q + {_c(t, 2)} * {sg})"
 
 

@@ -386,26 +386,43 @@ class CoulombGravityPoly(Term):
 @dataclass
 class AgainstGravity(Term):
     """Seed 001's τ_fg (eqs. 14–15, 23): extra friction only while lifting (ΔU > 0, i.e. qd and
-    the gravity current share a sign): w·(c_v·qd + c_q·q + c_0·sign(qd))."""
+    the gravity current share a sign): w·(c_v·qd + c_q·q + c_0·sign(qd)). ``position = false``
+    drops the seed's empirical c_q·q: the tooth load of lifting as a Coulomb and a viscous
+    part alone, the form the diagnosis tries."""
 
+    position: bool = True
     effect: ClassVar[str] = "against_gravity"
     signature: ClassVar[Signature] = Signature("qd")
     needs: ClassVar[tuple[str, ...]] = ("q", "qd")
     uses_ig: ClassVar[bool] = True
 
+    def __post_init__(self) -> None:
+        self.position = bool(self.position)
+        super().__post_init__()
+
     @property
     def coef_names(self) -> tuple[str, ...]:
+        if not self.position:
+            return ("cv_A_s_per_rad", "c0_A")
         return ("cv_A_s_per_rad", "cq_A_per_rad", "c0_A")
+
+    def options(self) -> dict[str, Any]:
+        return {} if self.position else {"position": False}
 
     def regressors(self, s: State) -> np.ndarray:
         qd = _qd(s)
         w = (qd * np.asarray(s["ig"]) > 0).astype(float)
         sg = friction_sign(qd)
+        if not self.position:
+            return np.column_stack([w * qd, w * sg])
         return np.column_stack([w * qd, w * np.asarray(s["q"], float), w * sg])
 
     def value(self, q: float, qd: float, temp: float, ig: float) -> float:
         if qd * ig <= 0:
             return 0.0
+        if not self.position:
+            cv, c0 = self.coefs
+            return float(cv * qd + c0 * sgn(qd))
         cv, cq, c0 = self.coefs
         return float(cv * qd + cq * q + c0 * sgn(qd))
 

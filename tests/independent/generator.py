@@ -29,6 +29,7 @@ EFFECTS: tuple[str, ...] = (
     "inertia",
     "stribeck",
     "load_friction",
+    "against_gravity",
     "cogging",
     "temperature",
     "backemf",
@@ -275,6 +276,10 @@ def joint_parameters(hidden: str | None, seed: int) -> dict[str, float]:
         p["vnl_cubic"] = float(e.integers(0, 2))  # 1: c·v³, 0: c·|v|·v
         extra = e.uniform(0.12, 0.2) * K_LINK  # added torque at 1.75 rad/s
         p["vnl_c"] = extra / (1.75**3 if p["vnl_cubic"] else 1.75**2)
+    elif hidden == "against_gravity":
+        # lifting loads the gear teeth more than lowering: extra friction only then
+        p["lift_c"] = e.uniform(0.08, 0.15) * K_LINK  # [N·m]
+        p["lift_b"] = e.uniform(0.04, 0.1) * K_LINK  # [N·m·s/rad]
     elif hidden == "viscous_sublinear":
         # a lubricant film in the gear: shear ∝ speed / film thickness, the film thickening
         # with speed, so the film's drag grows as speed^n with n below 1
@@ -331,6 +336,12 @@ def truth_of(hidden: str | None, p: dict[str, float]) -> dict[str, float | str]:
         t.update(
             form="v^3" if p["vnl_cubic"] else "|v|*v",
             coefficient_A=p["vnl_c"] / K_LINK,
+        )
+    elif hidden == "against_gravity":
+        t.update(
+            when="v * tau_gravity > 0 (lifting)",
+            coulomb_A=p["lift_c"] / K_LINK,
+            viscous_A_per_rad_s=p["lift_b"] / K_LINK,
         )
     elif hidden == "viscous_sublinear":
         t.update(form="c*|v|^n*sign(v)", n=p["film_n"], coefficient_A=p["film_c"] / K_LINK)
@@ -412,6 +423,9 @@ def law(
         f = f + p["mu"] * np.abs(tau_g + p["J_link"] * a) * s
     if hidden == "viscous_nonlinear":
         f = f + p["vnl_c"] * (v**3 if p["vnl_cubic"] else np.abs(v) * v)
+    if hidden == "against_gravity":
+        lifting = v * tau_g > 0
+        f = f + lifting * (p["lift_c"] * s + p["lift_b"] * v)
     if hidden == "viscous_sublinear":
         f = f + p["film_c"] * np.abs(v) ** p["film_n"] * s
     tau = p["J"] * a + tau_g + f
