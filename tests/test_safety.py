@@ -51,7 +51,7 @@ from firmware_py.protocol.control_socket import SocketDirError, socket_path
 from firmware_py.sim import LockStep
 from firmware_py.sim.experiments import acceptance_setup, motor_data, off_fall
 from firmware_py.sim.fuzz import fuzz_frames, fuzz_loaders
-from firmware_py.sim.safety_bench import DRAG_MRAD, SLOW_SPEEDS, drag_run, stuck_run
+from firmware_py.sim.safety_bench import DRAG_MRAD, SLOW_SPEEDS, arm_stuck_run, drag_run, stuck_run
 
 CODEC = default_codec()
 LIMITS = JointLimits(velocity=8.0, current=5.0)
@@ -201,11 +201,11 @@ def test_a_stuck_encoder_at_low_speed_is_seen_by_the_back_emf(
 def test_healthy_joints_never_trip_the_back_emf_check(setup: tuple, noisy: bool) -> None:
     """No false alarm: at rest (every encoder frame repeats the last, so the check judges each
     Bridge frame), also with the encoder stuck at rest (the motor does not turn), slow and fast
-    drags and the 40 N·m shove, with ideal or noisy sensors (Hall noise 30 mA, offset 50 mA,
-    gain +3 %) and the data sheet's R 10 % off either way."""
+    drags and the 40 N·m shove, with ideal or noisy sensors (Hall noise 30 mA, offset 100 mA:
+    2 % of the limit, gain +3 %) and the data sheet's R 10 % off either way."""
     sc, model = setup
     if noisy:
-        sc = sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.05, hall_gain_error=0.03)
+        sc = sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.1, hall_gain_error=0.03)
     for r_scale in (0.9, 1.1):
         motor = motor_data(sc)
         motor["resistance_ohm"] *= r_scale
@@ -224,6 +224,23 @@ def test_healthy_joints_never_trip_the_back_emf_check(setup: tuple, noisy: bool)
                 assert r["trip"] == "none", (v, sign, r)
     shove = stuck_run((sc, model), 0, False, motor=True)
     assert shove["trip"] == "none" and shove["peak_qd"] > 2.0, shove
+
+
+@pytest.mark.parametrize("node", [2, 5])
+def test_the_arm_daemon_trips_on_a_stuck_encoder_of_an_arm_joint(node: int) -> None:
+    """The JITRI5-like arm (coupled dynamics) held in gravity mode by the daemon's arm
+    controller; the shoulder's (2) or a wrist's (5) encoder sticks and a hand drags that joint
+    at 0.3 rad/s peak: ENCODER_STUCK naming that joint, its drive brakes. The same drag with a
+    healthy encoder trips nothing and moves the joint the whole way."""
+    pytest.importorskip("pinocchio")
+    r = arm_stuck_run(node, True)
+    assert r["trip"] == "ENCODER_STUCK", r
+    assert r["detail"].startswith(f"joint {node}: ") and "back-EMF" in r["detail"], r
+    assert r["braked"], r
+    assert r["moved_mrad"] < DRAG_MRAD / 2, r
+    healthy = arm_stuck_run(node, False)
+    assert healthy["trip"] == "none", healthy
+    assert healthy["moved_mrad"] > 0.8 * DRAG_MRAD and healthy["peak_qd"] > 0.25, healthy
 
 
 # --- 1. model and config validation at load --------------------------------------------------

@@ -40,9 +40,11 @@ STUCK_S = 0.02
 # position (the encoder says q̇ = 0), a back-EMF beyond the band says the motor turns. The band:
 # EMF_V0 (the drive's voltage error: dead time, sampling, L·di/dt), EMF_R_TOL of R·i (the
 # winding resistance's tolerance; EMF_R_TOL_NO_T when no temperature is reported, as in the
-# packed layouts) and R × STUCK_MARGIN × the current limit (Hall offset and gain). R follows
-# the reported winding temperature with copper's coefficient. EMF_PERIODS in a row trip.
+# packed layouts; it covers the Hall gain error too) and R × EMF_HALL_SHARE × the current
+# limit (the Hall offset: 2 % of full scale is a common sensor's worst case). R follows the
+# reported winding temperature with copper's coefficient. EMF_PERIODS in a row trip.
 EMF_V0 = 0.5
+EMF_HALL_SHARE = 0.02
 EMF_R_TOL = 0.15
 EMF_R_TOL_NO_T = 0.4
 EMF_PERIODS = 2
@@ -70,6 +72,8 @@ class Safety:
     nonfinite: Counter[int] = field(default_factory=Counter)
     stuck: Counter[int] = field(default_factory=Counter)  # node -> cycles frozen, current off
     emf: Counter[int] = field(default_factory=Counter)  # node -> Bridge periods still, EMF off
+    emf_still: Counter[int] = field(default_factory=Counter)  # node -> still periods judged
+    emf_worst: dict[int, float] = field(default_factory=dict)  # node -> max |EMF| / band, still
 
     def __post_init__(self) -> None:
         self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
@@ -266,7 +270,7 @@ class Safety:
         known = math.isfinite(temp)
         r = r0 * (1.0 + COPPER_ALPHA_PER_K * (temp - t_ref)) if known else r0
         tol = EMF_R_TOL if known else EMF_R_TOL_NO_T
-        return r, EMF_V0 + tol * r * abs(current) + r * STUCK_MARGIN * i_lim
+        return r, EMF_V0 + tol * r * abs(current) + r * EMF_HALL_SHARE * i_lim
 
     def check_emf(self, cycle: int, fb: Mapping[int, JointFeedback]) -> Trip | None:
         """Each cycle while running: for every new Bridge frame of a joint with motor data,
@@ -283,6 +287,10 @@ class Safety:
             r, band = self.emf_band(node, j.bridge_current, j.temp)
             emf = j.bridge_voltage - r * j.bridge_current
             self.emf_last[node] = (emf, band, r)
+            if j.bridge_still:
+                self.emf_still[node] += 1
+                if abs(emf) / band > self.emf_worst.get(node, 0.0):
+                    self.emf_worst[node] = abs(emf) / band
             if not (j.bridge_still and abs(emf) > band):  # (NaN: no evidence)
                 self.emf[node] = 0
                 continue

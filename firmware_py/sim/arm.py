@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -80,9 +80,24 @@ def arm_controller(
 
 
 def arm_config(arm: ArmScenario, rate_hz: float = 1000.0):  # noqa: ANN201 - RobotConfig
+    """The daemon's config for the arm, each joint with its motor's data (the back-EMF
+    stuck-encoder check runs on every joint)."""
     nodes = tuple(range(1, arm.n + 1))
     lim = JointLimits(q_min=-3.0, q_max=3.0, velocity=4.0, current=12.0, slew_A_per_s=2000.0)
-    return make_config(nodes, rate_hz=rate_hz, limits=lim)
+    cfg = make_config(nodes, rate_hz=rate_hz, limits=lim)
+    joints = []
+    for jc, j in zip(cfg.joints, arm.joints, strict=True):
+        p = j.joint
+        joints.append(
+            replace(
+                jc,
+                gear_ratio=p.gear_ratio,
+                resistance_ohm=p.resistance_ohm,
+                kb_Vs_rad=p.kb_Vs_rad,
+                resistance_ref_C=p.ambient_C,
+            )
+        )
+    return replace(cfg, joints=tuple(joints))
 
 
 @dataclass

@@ -300,7 +300,7 @@ def stuck_encoder_slow(runs: int) -> dict[str, Any]:
     and with the data sheet's R 10 % off either way (no trip wanted)."""
     setup = acceptance_setup()
     sc, model = setup
-    noisy = (sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.05, hall_gain_error=0.03), model)
+    noisy = (sc.replace_joint(hall_noise_A=0.03, hall_offset_A=0.1, hall_gain_error=0.03), model)
     out: dict[str, Any] = {}
     for v in SLOW_SPEEDS:
         n = max(2, runs // 10)  # the onset moved over one 20 ms Bridge period
@@ -324,6 +324,68 @@ def stuck_encoder_slow(runs: int) -> dict[str, Any]:
         "outcomes": dict(Counter(r["trip"] for r in healthy)),
         "peak_qd": _stats([r["peak_qd"] for r in healthy]),
     }
+    return out
+
+
+ARM_POSE = (0.0, 0.6, 0.4, 0.3, 0.0, 0.0)  # rad: the JITRI5-like arm bent, gravity on 2-4
+
+
+def arm_stuck_run(node: int, stuck: bool = True, peak_rad_s: float = 0.3) -> dict[str, Any]:
+    """The arm (jitri5, coupled dynamics, the daemon's arm controller in gravity mode with
+    each joint's motor data) held at ARM_POSE; joint ``node``'s encoder sticks at 0.3 s
+    (``stuck``), from 0.4 s a firm hand drags that joint 0.2 rad down with a peak speed of
+    ``peak_rad_s``. Trip, its detail, the joint's peak speed and whether its drive braked."""
+    import numpy as np
+
+    from firmware_py.sim import arm as A
+
+    a = A.arm_scenario().with_q_init(np.array(ARM_POSE))
+    ctl = A.arm_controller(a, Mode.GRAVITY)
+    k = node - 1
+    kk, cc = A.GRIP[A._group(a, k)]
+    dq = -DRAG_MRAD / 1000.0
+    t_drag = 1.875 * abs(dq) / peak_rad_s
+    hands = {
+        node: HandScript([SpringDrag(0.4, 0.4 + t_drag, ARM_POSE[k], ARM_POSE[k] + dq, kk, cc)])
+    }
+    done: list[bool] = []
+
+    def on_cycle(c: int, t: float, loop: ControlLoop, emu: Any) -> bool:
+        if stuck and not done and t >= 0.3:
+            emu.stick_encoder(node)
+            done.append(True)
+        return loop.safety.latched is not None
+
+    run = A.run_arm(a, ctl, 0.4 + t_drag + 0.3, hands, on_cycle)
+    loop = run.result.loop
+    trip = loop.safety.latched
+    emu = run.result.emulator
+    return {
+        "trip": trip.reason.name if trip else "none",
+        "detail": trip.detail if trip else "",
+        "peak_qd": float(np.abs(run.result.joint(node).qd).max()),
+        "moved_mrad": abs(emu.joint(node).q - ARM_POSE[k]) * 1000.0,
+        "braked": emu.joint(node).brake_engaged,
+    }
+
+
+def arm_stuck_encoder() -> dict[str, Any]:
+    """``arm_stuck_run`` for every joint of the arm, stuck and healthy (needs Pinocchio)."""
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError as e:
+        return {"arm_stuck_encoder_skipped": f"no Pinocchio: {e}"}
+    out: dict[str, Any] = {}
+    for node in range(1, 7):
+        r = arm_stuck_run(node, True)
+        h = arm_stuck_run(node, False)
+        out[f"arm_stuck_encoder_j{node}"] = {
+            "trip": r["trip"],
+            "braked": r["braked"],
+            "moved_at_stop_mrad": r["moved_mrad"],
+            "healthy_trip": h["trip"],
+            "healthy_peak_qd": h["peak_qd"],
+        }
     return out
 
 
@@ -590,6 +652,7 @@ def run(quick: bool) -> dict[str, Any]:
     figs.update(junk_flood(runs))
     figs.update(stuck_encoder(runs))
     figs.update(stuck_encoder_slow(runs))
+    figs.update(arm_stuck_encoder())
     figs.update(record_flood(5.0 if quick else 60.0))
     figs.update(recorder_rate(5.0 if quick else 60.0))
     figs.update(process_flood(5.0 if quick else 60.0))
