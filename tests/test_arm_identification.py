@@ -245,6 +245,33 @@ def test_arm_gravity_fits_csv_files_and_refuses_bad_input(
     assert "6 angles" in capsys.readouterr().err
 
 
+def test_arm_gravity_fits_runs_of_any_procedure(truth: dict, tmp_path: Path) -> None:
+    """The moving joint's rows feed the fit whatever procedure made them: the same runs with
+    oscillate's phase names (poseNN-ccw / -cw by direction) give the same base parameters."""
+    import json
+
+    from firmware_py.data import write_csv
+
+    files = []
+    for j, s in enumerate(truth["runs"]):
+        ph = s["phase"].astype(object)
+        own = ph != "hold"
+        ph[own] = np.where(s["qd"][own] >= 0, "pose01-ccw", "pose01-cw")
+        cols = {c: s[c] for c in s.columns}
+        cols["phase"] = ph.astype(str)
+        f = tmp_path / f"oscillate{j}.csv"
+        write_csv(f, Samples(cols, source=f.name))
+        files.append(str(f))
+    out = tmp_path / "fit"
+    code = main(
+        ["identify", "arm-gravity", "--config", "jitri5", "--data", *files, "--out", str(out)]
+    )
+    assert code == 0
+    doc = json.loads((out / "arm_gravity.json").read_text())
+    beta = np.array([p["value"] for p in doc["base_parameters"]])
+    assert np.abs(beta - truth["beta"]).max() < 5e-3  # kg·m, as from the excite runs
+
+
 def test_payload_fit_with_known_links(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The links as the shipped URDF says, 1.937 kg at an offset centre: fitted back."""
     from firmware_py.data import write_csv
@@ -460,6 +487,40 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> dict:
                  "--seconds", "6", "--out", str(out / "b")])  # fmt: skip
     assert code == 0
     return {"dir": d, "out": out, "true": d / "true.urdf", "config": d / "robot.toml"}
+
+
+@pytest.mark.slow
+def test_a_session_with_oscillate_recovers_the_true_base_parameters(tmp_path: Path) -> None:
+    """``arm-gravity --with oscillate``: seed 000's slow swings at poses over each joint's
+    range, the other joints held, feed the same fit (one swing cycle per pose here)."""
+    import json
+
+    perturbed_urdf(tmp_path / "true.urdf")
+    arms = Path(__file__).resolve().parents[1] / "firmware_py" / "emulator" / "arms"
+    text = (arms / "jitri5.toml").read_text()
+    (tmp_path / "arm.toml").write_text(
+        text.replace('urdf = "../../robots/jitri5.urdf"', 'urdf = "true.urdf"')
+    )
+    cfg_dir = Path(__file__).resolve().parents[1] / "firmware_py" / "configs"
+    cfg_text = (cfg_dir / "jitri5.toml").read_text()
+    cfg_text = cfg_text.replace("payload_kg = 1.937", "payload_kg = 1.0")
+    cfg_text = cfg_text.replace(
+        'model = "jitri5_model.toml"', f'model = "{cfg_dir / "jitri5_model.toml"}"'
+    )
+    (tmp_path / "robot.toml").write_text(cfg_text)
+    out = tmp_path / "runs"
+    code = main(["identify", "arm-gravity", "--sim", "--arm", str(tmp_path / "arm.toml"),
+                 "--config", str(tmp_path / "robot.toml"), "--quiet", "--hold", *_deg(POSE_A),
+                 "--with", "oscillate", "--cycles", "1", "--out", str(out)])  # fmt: skip
+    assert code == 0
+    assert [f.name.split("-")[1] for f in sorted(out.glob("oscillate-j*.csv"))] == [
+        "j2", "j3", "j4", "j5", "j6"
+    ]  # fmt: skip
+    doc = json.loads((out / "arm_gravity.json").read_text())
+    beta = np.array([p["value"] for p in doc["base_parameters"]])
+    true = true_base(tmp_path / "true.urdf", 1.937, COM)
+    assert np.abs(np.array(doc["prior_base_parameters"]) - true).max() > 0.5
+    assert np.abs(beta - true).max() < 0.01  # kg·m
 
 
 @pytest.mark.slow

@@ -31,7 +31,9 @@ NOT_RUN = {
     "A whole arm: JITRI5, coupled gravity, payload, collision stop": (
         "gravity is run as a command by tests/test_arm_gravity.py against Pinocchio; run + payload"
         " need a daemon on a bus with an arm (tests/test_arm_control.py drives the same socket"
-        " request); demo --arm simulates minutes (its --json is a slow test there)"
+        " request); demo --arm simulates minutes (its --json is a slow test there); the arm's"
+        " identify sessions are slow tests in tests/test_arm_identification.py (lock-step, and"
+        " live against a threaded emulated arm: socketcan needs a real arm)"
     ),
 }
 

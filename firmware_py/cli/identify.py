@@ -8,9 +8,10 @@ Procedures (seed 000 = JITRI5 link, seed 001 = TEO shoulder):
   torque-steps  14 constant currents −1…+1 A: steady velocity (or the velocity reached before the
                 joint limit), eq. 20 per direction, eq. 22 + τ_fg of eq. 23  (seed 001)
   excite        a band-limited multi-sine over the range: general-purpose data for fit/diagnose
-  arm-gravity   (an arm) excite on every gravity-loaded joint in turn, the others held, at each
-                --hold pose; fit the gravity base parameters from all joints' data; write the
-                identified URDF (docs/arm-identification.md). With --data CSV...: fit only.
+  arm-gravity   (an arm) excite (or --with PROC...) on every gravity-loaded joint in turn, the
+                others held, at each --hold pose; fit the gravity base parameters from all
+                joints' data; write the identified URDF (docs/arm-identification.md). With
+                --data CSV... (runs of any procedure): fit only.
 
 On an arm (--arm, and --config naming its [arm]): the procedure runs on --joint while every
 other joint is held at the --hold pose (PI loops + the arm model's gravity fed forward); the CSV
@@ -38,6 +39,7 @@ Examples:
   firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --seconds 10 --out runs/g
   firmware-py identify excite --arm jitri5 --config jitri5 -i socketcan -c can0 --joint 2
   firmware-py identify arm-gravity --config jitri5 --data runs/g/excite-*.csv --out runs/g2
+  firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --with oscillate
   firmware-py identify arm-gravity --config jitri5 --data runs/p/excite-*.csv --fit-payload
 """
 
@@ -102,6 +104,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="held pose(s) [°], n angles each (arm-gravity: several poses; default two)",
     )
     arm.add_argument("--data", nargs="+", type=Path, metavar="CSV", help="arm-gravity: fit these")
+    arm.add_argument(
+        "--with",
+        dest="with_procedures",
+        nargs="+",
+        choices=PROCEDURES,
+        metavar="PROC",
+        help="arm-gravity: the procedure(s) each joint runs for the fit (excite)",
+    )
     arm.add_argument("--urdf-out", type=Path, help="arm-gravity: the identified URDF's path")
     arm.add_argument(
         "--fit-payload",

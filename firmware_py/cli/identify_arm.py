@@ -129,18 +129,21 @@ def _session(args, cfg, arm, holds, options) -> int:  # noqa: ANN001
             if not carries_gravity(dyn, k):
                 print(f"joint {node}: its axis is along gravity: no gravity to identify, skipped")
                 continue
-            r = run_arm_joint(
-                arm, cfg, k, h, "excite", options, args.out, seed=args.seed, rt=args.rt
-            )
-            pose = " ".join(f"{math.degrees(x):.0f}" for x in h)
-            print(
-                f"joint {node} excite at [{pose}]°: {r.csv.name}; others held within "
-                f"{math.degrees(r.max_hold_error_rad):.3f}°"
-            )
-            if r.aborted:
-                print(f"ABORTED: {r.aborted}", file=sys.stderr)
-                return 1
-            samples.append(r.samples)
+            for proc in args.with_procedures or ["excite"]:
+                r = run_arm_joint(
+                    arm, cfg, k, h, proc, options, args.out, seed=args.seed, rt=args.rt
+                )
+                pose = " ".join(f"{math.degrees(x):.0f}" for x in h)
+                print(
+                    f"joint {node} {proc} at [{pose}]°: {r.csv.name}; others held within "
+                    f"{math.degrees(r.max_hold_error_rad):.3f}°"
+                )
+                if r.aborted:
+                    print(f"ABORTED: {r.aborted}", file=sys.stderr)
+                    if r.loop_report:
+                        print(r.loop_report, file=sys.stderr)
+                    return 1
+                samples.append(r.samples)
     return _fit_and_write(args, cfg, samples)
 
 
@@ -180,7 +183,10 @@ def _fit_and_write(args, cfg, samples) -> int:  # noqa: ANN001
     a = cfg.arm
     chain = load_chain(a.urdf)
     base = BaseGravity.of(chain)
-    runs = [run_data(s, cfg.nodes, phases=["excite"]) for s in samples]
+    # every phase of the moving joint's procedure (excite, oscillate's swings, a sweep's
+    # speeds, ...): the fit's friction and inertia terms cover any motion; rows at rest are not
+    # fitted (their static friction is indeterminate)
+    runs = [run_data(s, cfg.nodes) for s in samples]
     fit = fit_gravity(runs, base, [j.kt_link for j in cfg.joints])
     prior = base.of_standard(base.regressor.standard(a.payload_kg, a.payload_com_m))
     print(format_fit(fit, prior))
