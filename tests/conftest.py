@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -53,4 +54,7 @@ def vcan0() -> str:
             s.bind(("vcan0",))
     except OSError as e:
         pytest.skip(f"no SocketCAN vcan0 here ({e}); run through ../shared/tools/with-vcan")
+    flags = Path("/sys/class/net/vcan0/flags")
+    if flags.exists() and not int(flags.read_text(), 16) & 0x1:  # IFF_UP
+        pytest.fail("vcan0 is down: an earlier test set it down and did not bring it back up")
     return "vcan0"

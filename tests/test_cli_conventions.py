@@ -8,6 +8,7 @@ import argparse
 import io
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -168,6 +169,21 @@ def test_run_has_a_flag_for_every_limit_and_takes_units() -> None:
     assert (lim.q_min, lim.q_max) == (a.range[0], 1.5)
     assert (got.stale_cycles, got.feedback_hz) == (7, 500.0)
     assert cfg.limits(1).velocity != lim.velocity  # the shipped config itself is untouched
+
+
+def test_run_startup_timeout_flag_is_the_one_the_daemon_uses(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """--startup-timeout replaces the config's 1 s (no drive answers on this virtual channel),
+    and a setting given as a flag is no longer printed as a default."""
+    argv = ["run", "-c", "conv-startup", "--rate", "100", "--duration", "2"]
+    assert main(argv) == 4
+    out = capsys.readouterr().out
+    assert "within the start-up timeout 1 s" in out and "default: startup_timeout_s = 1.0" in out
+    assert main([*argv, "--startup-timeout", "50ms"]) == 4
+    out = capsys.readouterr().out
+    assert re.search(r"cycle \d+: E-STOP STARTUP_TIMEOUT: .* start-up timeout 0.05 s", out), out
+    assert "default: startup_timeout_s" not in out
 
 
 def test_bad_arguments_are_one_line_and_status_2(capsys: pytest.CaptureFixture[str]) -> None:

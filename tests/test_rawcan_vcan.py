@@ -1,11 +1,15 @@
 """The raw SocketCAN hot path (issue 11) on real vcan0: the daemon drains python-can's own
 socket into preallocated buffers and sends packed bytes; the emulator on another python-can
-bus sees the same setpoints as with the Message API. Runs inside ../shared/tools/with-vcan;
+bus sees the same setpoints as with the Message API, in the three layouts (separate, packed,
+and CAN FD on vcan0 set to MTU 72 for the test). Runs inside ../shared/tools/with-vcan;
 outcomes only, never timing."""
 
 from __future__ import annotations
 
+import subprocess
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 import can
 import pytest
@@ -18,6 +22,36 @@ from firmware_py.model import Mode, ModelFile
 
 pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 NODES = (1, 2, 3)
+MTU = Path("/sys/class/net/vcan0/mtu")
+CANFD_MTU = 72
+
+
+def _set_mtu(mtu: int) -> str:
+    """vcan0's MTU (it can change only while the link is down); the error text, or ''."""
+    for args in (["down"], ["mtu", str(mtu)], ["up"]):
+        r = subprocess.run(["ip", "link", "set", "vcan0", *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            subprocess.run(["ip", "link", "set", "vcan0", "up"], capture_output=True)
+            return r.stderr.strip() or f"ip link set vcan0 {' '.join(args)}: {r.returncode}"
+    return ""
+
+
+@pytest.fixture
+def layout(request: pytest.FixtureRequest) -> Iterator[str]:
+    """The layout under test; for "fd", vcan0 is a CAN FD interface (MTU 72) during the test
+    and gets its MTU back after. At MTU 16 (classic CAN) every 48-byte SetpointAll is refused
+    by the kernel: send errors and an e-stop. The sid guest's vcan0 comes up at 2060 (CAN XL)."""
+    name: str = request.param
+    before = int(MTU.read_text())
+    if name != "fd" or before == CANFD_MTU:
+        yield name
+        return
+    if err := _set_mtu(CANFD_MTU):
+        pytest.skip(f"vcan0 cannot carry CAN FD here: {err}")
+    try:
+        yield name
+    finally:
+        assert not _set_mtu(before), f"vcan0's MTU {before} could not be restored"
 
 
 def _run(layout: str, raw: bool, cycles: int = 300) -> tuple[ControlLoop, EmulatorNode]:
@@ -47,7 +81,7 @@ def _run(layout: str, raw: bool, cycles: int = 300) -> tuple[ControlLoop, Emulat
     return loop, emu
 
 
-@pytest.mark.parametrize("layout", ["separate", "packed"])  # the guest's vcan0 has MTU 16: no FD
+@pytest.mark.parametrize("layout", ["separate", "packed", "fd"], indirect=True)
 def test_raw_path_runs_the_joints_like_the_message_api(layout: str) -> None:
     loop, emu = _run(layout, raw=True)
     assert loop.raw is not None and loop.raw.frames_in > 0 and loop.raw.frames_out > 0

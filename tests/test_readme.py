@@ -10,8 +10,12 @@ import re
 import signal
 import subprocess
 import sys
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
+import can
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -154,10 +158,50 @@ def test_arm_diagnosis_as_printed() -> None:
         assert want in printed, (want, printed[-3000:])
 
 
+# Only a hang gets this far: the one-CPU guest shares the host's CPUs, and a watcher's start-up
+# (Python, python-can, the DBC) took 2 s there on a quiet host and more than 4 s at load.
+HANG_S = 120.0
+
+
+def _quiet_vcan0() -> list[str]:
+    """Frames already on vcan0 before the session: a process an earlier test left running."""
+    with can.Bus(interface="socketcan", channel="vcan0") as bus:
+        end, seen = time.monotonic() + 0.3, []
+        while time.monotonic() < end:
+            if (m := bus.recv(0.05)) is not None:
+                seen.append(f"{m.arbitration_id:03X}")
+    return seen
+
+
+def _watch(cmd: str, cwd: Path, shown: Callable[[str], bool]) -> tuple[str, str, int]:
+    """Run a watching tool as written until it has shown ``shown`` (or HANG_S), then Ctrl-C it
+    as a user does; (stdout, stderr, exit status). A fixed few seconds made the test a timing
+    threshold: at load the tool was still importing when its Ctrl-C came, and printed nothing."""
+    p = subprocess.Popen(
+        ["bash", "-c", f"exec {cmd}"],  # exec: the Ctrl-C reaches the tool itself
+        cwd=cwd,
+        env=env(),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    out: list[str] = []
+    reader = threading.Thread(target=lambda: out.extend(p.stdout or ()), daemon=True)
+    reader.start()
+    end = time.monotonic() + HANG_S
+    while time.monotonic() < end and p.poll() is None and not shown("".join(out)):
+        time.sleep(0.1)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=HANG_S)
+    reader.join(timeout=HANG_S)
+    return "".join(out), err, p.returncode
+
+
 @pytest.mark.vcan
 def test_bus_watching_session_in_the_guest(vcan0: str, tmp_path: Path) -> None:
-    """The session as written: the two background jobs, then each watching tool for a few
-    seconds (they run until Ctrl-C), each of which must see the daemon's traffic."""
+    """The session as written: the two background jobs, then each watching tool until it has
+    shown the daemon's traffic (they run until Ctrl-C), then the daemon's clean exit."""
     lang, text = block("Watching the bus")
     cmds = commands(text, lang)
     background = [c for c in cmds if c.split("#")[0].strip().endswith("&")]
@@ -167,14 +211,35 @@ def test_bus_watching_session_in_the_guest(vcan0: str, tmp_path: Path) -> None:
         "fw-monitor",
         "fw-busload",
     ]
-    script = "\n".join(background) + "\nsleep 4\n"
-    for w in watchers:
-        script += f"echo '=== {w}'\ntimeout -s INT 4 {w} < /dev/null\n"
-    script += 'kill -TERM %2; wait %2; echo "=== daemon exit $?"\nkill -TERM %1; wait\n'
-    r = sh(script, tmp_path, timeout=300)
-    out = r.stdout
-    parts = dict(re.findall(r"^=== (\S+)[^\n]*\n(.*?)(?=^=== |\Z)", out, re.M | re.S))
-    assert "Encoder_J1" in parts["fw-dump"] and "Setpoint_J1" in parts["fw-dump"], out[-3000:]
-    assert re.search(r"^\s*J1\s", parts["fw-monitor"], re.M), parts["fw-monitor"][-2000:]
-    assert "vcan0" in parts["fw-busload"], parts["fw-busload"][-2000:]
-    assert "=== daemon exit 0" in out, (out[-3000:], r.stderr[-3000:])
+    assert not (stray := _quiet_vcan0()), f"vcan0 carries frames before the session: {stray[:5]}"
+    # The jobs as written; the shell then waits for a line on stdin, and stops the daemon
+    # (its status printed), then the drives, as the user ends them.
+    script = "\n".join(background[:1]) + "\nemu=$!\n" + background[1] + "\ndaemon=$!\n"
+    script += "read -r _\n"
+    script += 'kill -TERM $daemon; wait $daemon; echo "=== daemon exit $?"\n'
+    script += "kill -TERM $emu; wait $emu\n"
+    jobs = subprocess.Popen(
+        ["bash", "-c", script],
+        cwd=tmp_path,
+        env=env(),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    shown: dict[str, Callable[[str], bool]] = {
+        "fw-dump": lambda o: "Encoder_J1" in o and "Setpoint_J1" in o,
+        "fw-monitor": lambda o: re.search(r"^\s*J1\s", o, re.M) is not None,
+        "fw-busload": lambda o: "vcan0" in o,
+    }
+    parts: dict[str, tuple[str, str, int]] = {}
+    try:
+        for w in watchers:
+            parts[w.split()[0]] = _watch(w, tmp_path, shown[w.split()[0]])
+    finally:
+        out, err = jobs.communicate("stop\n", timeout=HANG_S)
+    dump, monitor, busload = (parts[t] for t in ("fw-dump", "fw-monitor", "fw-busload"))
+    assert "Encoder_J1" in dump[0] and "Setpoint_J1" in dump[0], (dump[0][-3000:], dump[1])
+    assert re.search(r"^\s*J1\s", monitor[0], re.M), (monitor[0][-2000:], monitor[1][-2000:])
+    assert "vcan0" in busload[0], (busload[0][-2000:], busload[1][-2000:])
+    assert "=== daemon exit 0" in out, (out[-3000:], err[-3000:])

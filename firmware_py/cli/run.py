@@ -111,6 +111,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="joint range [°, or 1.2rad] (config)",
     )
     lim.add_argument("--ramp-down", type=quantity("time"), help="SIGTERM ramp [s] (config: 0.2)")
+    lim.add_argument(
+        "--startup-timeout",
+        type=quantity("time"),
+        help="a joint silent this long at start is a fault [s, or 500ms] (config: 1)",
+    )
 
 
 def arm_controller(cfg: RobotConfig, models: dict[int, JointModel]) -> ArmController:
@@ -164,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
                 stale_cycles=args.stale_cycles,
                 feedback_hz=args.feedback_hz,
                 ramp_down_s=args.ramp_down,
+                startup_timeout_s=args.startup_timeout,
             )
             .with_limits(
                 velocity=args.velocity_limit,

@@ -153,7 +153,9 @@ class RobotConfig:
         kw = {k: v for k, v in kw.items() if v is not None}
         if "mode" in kw:
             kw["mode"] = Mode(kw["mode"])
-        cfg = replace(self, **kw)
+        # a setting given here is no default any more (it was printed as "default: k = v")
+        defaulted = tuple(ln for ln in self.defaulted if ln.split(" = ")[0] not in kw)
+        cfg = replace(self, **kw, defaulted=defaulted)
         cfg.validate()
         return cfg
 
