@@ -73,6 +73,11 @@ class JointPhysics:
         self.acc_i_meas = 0.0
         self.acc_n = 0
         self.saturated_substeps = 0  # sub-steps with the bridge voltage at the bus limit
+        # Bridge frame accumulators (sums of the bridge voltage and the Hall samples since the
+        # last Bridge frame: the drive knows the voltage it applies, duty times bus voltage)
+        self.acc_u_bridge = 0.0
+        self.acc_i_bridge = 0.0
+        self.acc_n_bridge = 0
         # a stuck encoder (a slipped coupling, a read-out that keeps its last value): the
         # drive reads this position whatever the motor does; None while the encoder works
         self.encoder_stuck_at: float | None = None
@@ -151,6 +156,11 @@ class JointPhysics:
         self.nv_on = nv is not None
         self.nv_c2 = float(nv["quadratic_Nms2_rad2"]) if nv else 0.0
         self.nv_c3 = float(nv["cubic_Nms3_rad3"]) if nv else 0.0
+        film = e.get("lubricant_film")
+        self.film_on = film is not None
+        self.film_drag = float(film["drag_Nm"]) if film else 0.0
+        self.film_vref = float(film["reference_rad_s"]) if film else 1.0
+        self.film_power = 1.0 - float(film["thickness_exponent"]) if film else 1.0
         fcv = e.get("friction_curve")
         self.curve_on = fcv is not None
         self.curve = [float(x) for x in fcv["coefs_A"]] if fcv else [0.0, 0.0, 0.0, 0.0]
@@ -313,6 +323,10 @@ class JointPhysics:
         nv_on = self.nv_on
         nv_c2 = self.nv_c2 * kv
         nv_c3 = self.nv_c3 * kv
+        film_on = self.film_on
+        film_drag = self.film_drag * kv  # the film's viscosity thins with the grease
+        film_power = self.film_power
+        inv_vref = 1.0 / self.film_vref
         curve_on = self.curve_on
         c1, c2, c3, c4 = self.curve
         cx = self.curve_x_per_rad_s
@@ -336,6 +350,7 @@ class JointPhysics:
         u = self.voltage
         im = self.i_meas
         acc_im = 0.0
+        acc_u = 0.0
         acc_i2 = 0.0
         n_sat = 0
         F = 0.0
@@ -379,6 +394,7 @@ class JointPhysics:
             else:
                 u = 0.0
                 i = 0.0
+            acc_u += u
             acc_i2 += i * i
             # --- torques at the link, other than friction
             tau = ktn * i
@@ -450,6 +466,12 @@ class JointPhysics:
                 # odd powers only: |v|·v and v³ (v² would be even, not friction)
                 F += (nv_c2 * av + nv_c3 * v * v) * v
                 dF += 2.0 * nv_c2 * av + 3.0 * nv_c3 * v * v
+            if film_on and av > 0.0:
+                # (its slope, infinite at rest, capped below 1e-4·v_ref for the implicit step)
+                xf = av * inv_vref
+                extra = film_drag * xf**film_power
+                F += extra if v > 0.0 else -extra
+                dF += film_power * film_drag * max(xf, 1e-4) ** (film_power - 1.0) * inv_vref
             if curve_on:
                 x = av * cx
                 fc += csc * (((c1 * x + c2) * x + c3) * x + c4)
@@ -517,6 +539,9 @@ class JointPhysics:
         self.z_pre = z
         self.acc_i_meas += acc_im
         self.acc_n += n
+        self.acc_u_bridge += acc_u
+        self.acc_i_bridge += acc_im
+        self.acc_n_bridge += n
         self.saturated_substeps += n_sat
         # winding heat: C·dT/dt = i²·R − (T − T_amb)/R_th, over the chunk
         tn = n * dt
@@ -534,6 +559,16 @@ class JointPhysics:
             return self.encoder_stuck_at
         cnt = self.p.encoder_cpr * self.p.gear_ratio / (2.0 * math.pi)
         return math.floor(self.qm * cnt) / cnt
+
+    def take_bridge_means(self) -> tuple[float, float]:
+        """Mean bridge voltage [V] and Hall current [A] since the last call (the Bridge frame)."""
+        n = self.acc_n_bridge
+        if n == 0:
+            return self.voltage, self.i_meas
+        out = (self.acc_u_bridge / n, self.acc_i_bridge / n)
+        self.acc_u_bridge = self.acc_i_bridge = 0.0
+        self.acc_n_bridge = 0
+        return out
 
     def take_mean_current(self) -> float:
         """Mean Hall current since the last call (the drive's reported current)."""
