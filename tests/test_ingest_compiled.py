@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_py.control.feedback import FeedbackTable
+from firmware_py.control.ingest import _bits
 from firmware_py.protocol import FrameError, FrameKind, default_codec, frame_crc
 
 CODEC = default_codec()
@@ -117,3 +118,12 @@ def test_every_feedback_id_of_the_table_is_compiled() -> None:
         for k in (FrameKind.ENCODER, FrameKind.CURRENT, FrameKind.FEEDBACK)
     }
     assert set(t._fast) == want
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=8, max_size=8), st.integers(1, 40), st.data())
+def test_bit_fields_from_the_byte_locals_equal_the_big_int_shift(data, length, d) -> None:
+    start = d.draw(st.integers(0, 64 - length))
+    local = {f"b{k}": data[k] for k in range(8)}
+    want = (int.from_bytes(data, "little") >> start) & ((1 << length) - 1)
+    assert eval(_bits(start, length), {}, local) == want  # noqa: S307 - our generated code

@@ -35,3 +35,42 @@ def test_limit_into_equals_limit_node_by_node() -> None:
     for name in ("clamped", "slewed", "nonfinite"):
         assert getattr(many, name) == getattr(one, name), name
     assert one.clamped and one.slewed and one.nonfinite  # every branch was taken
+
+
+def _check_commands_plain(s: Safety, cmds: dict[int, float]) -> tuple[bool, list[int]]:
+    """check_commands as a plain loop (isfinite, abs): (bad, the nodes it trips for)."""
+    from firmware_py.control.safety import COMMAND_FAULT_FACTOR
+
+    tripped = []
+    for node, i in cmds.items():
+        lim = s.limits.get(node)
+        if lim is None:
+            continue
+        if math.isfinite(i) and abs(i) <= COMMAND_FAULT_FACTOR * lim.current:
+            continue
+        tripped.append(node)
+    return bool(tripped), tripped
+
+
+def test_check_commands_equals_the_plain_loop() -> None:
+    """The one-comparison test (±2× the limit) against isfinite + abs: the same verdict, the
+    same trips in order and the same non-finite counts."""
+    rng = np.random.default_rng(11)
+    for current in (2.0, 5.0, 12.0):  # (the config refuses an infinite limit)
+        cfg = make_config(NODES, limits=JointLimits(current=current))
+        s = Safety(cfg)
+        specials = (math.nan, math.inf, -math.inf, 1e308, -1e308, 4.0, -4.0, 4.0000001, 0.0)
+        nonfinite = 0
+        for k in range(3000):
+            cmds = {}
+            for n in (*NODES, 9):  # 9: a node without limits is not checked
+                if rng.random() < 0.8:
+                    r = rng.random()
+                    cmds[n] = float(rng.choice(specials)) if r < 0.2 else float(rng.normal(0, 4))
+            want_bad, want_nodes = _check_commands_plain(s, cmds)
+            before = len(s.trips)
+            assert s.check_commands(k, cmds) is want_bad
+            assert [int(t.detail.split()[1].rstrip(":")) for t in s.trips[before:]] == want_nodes
+            nonfinite += sum(1 for n in want_nodes if not math.isfinite(cmds[n]))
+            assert sum(s.nonfinite.values()) == nonfinite
+        assert s.trips  # faults were seen

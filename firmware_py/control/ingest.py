@@ -44,6 +44,25 @@ _STORE = {
 }
 
 
+def _bits(start: int, length: int) -> str:
+    """The unsigned value of bits start..start+length-1 (little-endian, as ``int.from_bytes(
+    data, 'little') >> start & mask``) from the byte locals b0, b1, ...: small-int operations
+    on the bytes it spans instead of shifts of a 56- or 64-bit int (about half the cost)."""
+    parts = []
+    bit, end = start, start + length
+    while bit < end:
+        k, lo = divmod(bit, 8)
+        take = min(8 - lo, end - bit)
+        e = f"b{k}" if lo == 0 else f"(b{k} >> {lo})"
+        if lo + take < 8:  # the field ends inside this byte: the bits above are not ours
+            e = f"({e} & {(1 << take) - 1})"
+        if bit > start:
+            e = f"({e} << {bit - start})"
+        parts.append(e)
+        bit += take
+    return f"({' | '.join(parts)})"
+
+
 def compile_ingest(
     table: FeedbackTable, layout: MessageLayout, joint: JointFeedback, never: int
 ) -> IngestFn | None:
@@ -69,14 +88,13 @@ def compile_ingest(
         f"    {', '.join(f'b{k}' for k in range(layout.dlc))}, = data",
         f"    if {crc} ^ 255 != b{b}:",
         "        return False",
-        "    raw = int.from_bytes(data, 'little')",
     ]
     consts: dict[str, object] = {"T": CRC8_TABLE, "C0": id_crc_state(layout.frame_id)}
     direct_counter = False
     for k, s in enumerate(layout.signals):
         if s.name == "crc":
             continue
-        r = f"((raw >> {s.start}) & {s.mask})" if s.start else f"(raw & {s.mask})"
+        r = _bits(s.start, s.length)
         r_lo, r_hi = 0, s.mask
         if s.signed:  # two's complement without a branch: (r ^ sign) - sign
             sign = 1 << (s.length - 1)

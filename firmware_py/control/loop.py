@@ -159,8 +159,9 @@ class ControlLoop:
         if self.table.bus_errors:
             self._bus_fault(self.table.bus_errors[-1])
             self.table.bus_errors.clear()
-        self._handle_estops(n)
-        trip = self.safety.check(self.table.joints, n, running=self.phase is _RUNNING)
+        if self.table.estops:  # the common case: none heard, no call
+            self._handle_estops(n)
+        trip = self.safety.check(self.table.joints, n, self.phase is _RUNNING)
         if trip is None and self.phase is _WAITING:
             trip = self.safety.check_startup(self.table.joints, n)
         if trip is not None:
@@ -219,7 +220,7 @@ class ControlLoop:
             if self.cycle_index - self._ramp_start >= self._ramp_cycles:
                 self.phase = _DONE
             return
-        if self.safety.estopped:
+        if self.safety.latched is not None:  # (Safety.estopped, without the property call)
             self.phase = _ESTOP
         elif self.safety.ready(self.table.joints):
             if self.phase is not _RUNNING:
@@ -276,11 +277,11 @@ class ControlLoop:
         scale = 1.0
         if self._ramp_start is not None:
             scale = max(0.0, 1.0 - (self.cycle_index - self._ramp_start) / self._ramp_cycles)
-        limit = self.safety.limit
         if self._group is not None:  # packed layouts: the cycle's currents, then its frames
             self.safety.limit_into(self.nodes, cmds, scale, self._pending, self.last_cmd)
             self.last_mode = _MODE_CURRENT
         else:
+            limit = self.safety.limit
             for node in self.nodes:
                 i = limit(node, scale * cmds.get(node, 0.0))
                 self._send_setpoint(node, i, _MODE_CURRENT)

@@ -8,6 +8,7 @@ wall time a trip happens but never how many cycles it takes.
 from __future__ import annotations
 
 import math
+import sys
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -76,11 +77,27 @@ class Safety:
         self.stale_cycles = self.config.stale_cycles
         self._dt = 1.0 / self.config.rate_hz
         self.prev: dict[int, float] = dict.fromkeys(self.limits, 0.0)
-        # per joint for the feedback checks: (node, limits, the position-jump threshold)
+        # per joint for the feedback checks: (node, limits, the position-jump threshold, and
+        # the common case's bounds as plain floats: accel, -velocity, velocity, q_min, q_max)
         self._plan = [
-            (n, lim, JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S)
+            (
+                n,
+                lim,
+                JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S,
+                lim.accel,
+                -lim.velocity,
+                lim.velocity,
+                lim.q_min,
+                lim.q_max,
+            )
             for n, lim in self.limits.items()
         ]
+        # per joint, where a command is a fault (check_commands); an infinite current limit
+        # as the largest float, so that ±inf still fail the one comparison there
+        self._fault_at = {
+            n: min(COMMAND_FAULT_FACTOR * lim.current, sys.float_info.max)
+            for n, lim in self.limits.items()
+        }
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
         self.stuck_cycles = max(1, round(STUCK_S * self.config.rate_hz))
@@ -130,7 +147,7 @@ class Safety:
         ``running``: the drives were enabled, so a drive that went passive is a fault."""
         before = self.latched
         armed, stale = self.armed, self.stale_cycles
-        for node, lim, jump in self._plan:
+        for node, lim, jump, accel, v_lo, v_hi, q_lo, q_hi in self._plan:
             j = fb[node]
             q_rate, qd_rate = j.q_rate, j.qd_rate
             j.q_rate = j.qd_rate = 0.0
@@ -142,9 +159,9 @@ class Safety:
                 continue
             if fresh and (
                 q_rate <= jump
-                and qd_rate <= lim.accel
-                and -lim.velocity <= j.qd <= lim.velocity
-                and lim.q_min <= j.q <= lim.q_max
+                and qd_rate <= accel
+                and v_lo <= j.qd <= v_hi
+                and q_lo <= j.q <= q_hi
                 and (not running or j.drive_state not in PASSIVE)
             ):
                 continue  # the common case: nothing to say (each test below again, in order)
@@ -304,14 +321,14 @@ class Safety:
         """True when a command is non-finite or beyond COMMAND_FAULT_FACTOR × the current
         limit; the latch closes with COMMAND_INVALID (the caller sends disable, not 0 A)."""
         bad = False
+        fault_at = self._fault_at
         for node, i in cmds.items():
-            lim = self.limits.get(node)
-            if lim is None:
+            top = fault_at.get(node)
+            # within ±top is finite and not beyond (NaN fails it; top is finite: see _fault_at)
+            if top is None or -top <= i <= top:
                 continue
-            finite = math.isfinite(i)
-            if finite and abs(i) <= COMMAND_FAULT_FACTOR * lim.current:
-                continue
-            if not finite:
+            lim = self.limits[node]
+            if not math.isfinite(i):
                 self.nonfinite[node] += 1
             bad = True
             self.trip(
@@ -362,18 +379,22 @@ class Safety:
         for node in nodes:
             lim = lims[node]
             current = scale * get(node, 0.0)
+            top = lim.current
+            p = prev[node]
+            step = lim.slew_A_per_s * dt
+            # the common case: finite, within the clamp and the slew step, nothing to count
+            if isfinite(current) and -top <= current <= top and p - step <= current <= p + step:
+                prev[node] = out[node] = also[node] = current
+                continue
             if not isfinite(current):
                 self.nonfinite[node] += 1
                 current = 0.0
-            top = lim.current
             if current > top:
                 current = top
                 self.clamped[node] += 1
             elif current < -top:
                 current = -top
                 self.clamped[node] += 1
-            p = prev[node]
-            step = lim.slew_A_per_s * dt
             if current > p + step:
                 current = p + step
                 self.slewed[node] += 1

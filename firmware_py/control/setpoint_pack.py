@@ -177,11 +177,17 @@ class GroupPacker:
                     f"        i = LO{v}",
                     f"    elif i > HI{v}:",
                     f"        i = HI{v}",
-                    f"    raw |= (round((i - OF{v}) / SC{v}) & {mask}) << {start}",
+                    # i - 0.0 is i bit for bit (-0.0 too): the subtraction only where it counts
+                    f"    raw |= (round({'i' if offset == 0.0 else f'(i - OF{v})'} / SC{v}) & "
+                    f"{mask}) << {start}",
                 ]
-            lines.append(f"    body = raw.to_bytes({b}, 'little')")
-            lines.append(f"    c = {crc0}")
-            lines += [f"    c = T[c ^ body[{x}]]" for x in range(b)]
+            c = str(crc0)
+            for x in range(b):
+                c = f"T[{c} ^ x{x}]"
+            lines.append(
+                f"    {', '.join(f'x{x}' for x in range(b))}, = raw.to_bytes({b}, 'little')"
+            )
+            lines.append(f"    c = {c}")
             payload = f"(raw | (c ^ 255) << {8 * b}).to_bytes({dlc}, 'little')"
             if into is None:
                 lines.append(f"    p{k} = {payload}")
