@@ -29,7 +29,15 @@ def test_gather_equals_the_general_loop(width: float, deadband: float, tau: floa
     shaping = FrictionShaping(width, deadband, tau)
     for mode in (Mode.GRAVITY, Mode.ZFZG, Mode.LFZG, Mode.OFF):
         fast, general = (CompensationController(MODELS, mode, 0.5, shaping=shaping) for _ in "ab")
-        general._gather = lambda fb, x: False  # type: ignore[method-assign]
+        general._fused = lambda fb, scale: None  # type: ignore[method-assign,assignment]
+        fused, taken = fast._fused, []
+
+        def counted(fb, scale, fused=fused, taken=taken):  # type: ignore[no-untyped-def]
+            out = fused(fb, scale)
+            taken.append(out is not None)
+            return out
+
+        fast._fused = counted  # type: ignore[method-assign]
         table = FeedbackTable(NODES)
         gathered = 0
         for cycle in range(200):
@@ -42,3 +50,5 @@ def test_gather_equals_the_general_loop(width: float, deadband: float, tau: floa
             gathered += all(j.encoder_cycle != NEVER for j in table.joints.values())
             assert fast.commands(0.0, table.joints) == general.commands(0.0, table.joints)
         assert gathered > 50  # the straight-line path was exercised
+        if mode is not Mode.OFF:  # (OFF returns zeros before any gather)
+            assert sum(taken) == gathered  # taken exactly when every joint was seen

@@ -5,13 +5,13 @@ experiments (PI loops, constant-torque steps) plug into the same daemon."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Protocol, runtime_checkable
 
 from firmware_py.control.feedback import NEVER, JointFeedback
 from firmware_py.control.shaping import FrictionShaping, ShapingState
 from firmware_py.model import JointModel, Mode, friction_scale
-from firmware_py.model.compiled import compile_models
+from firmware_py.model.compiled import Inputs, compile_models
 
 _OFF = Mode.OFF
 
@@ -71,7 +71,9 @@ class CompensationController:
             for n, sh in zip(self._nodes, self._shapers, strict=True)
         ]
         self._x = [0.0] * (4 * len(self._nodes))
-        self._gather = _compile_gather(self._plan)
+        # every joint seen: one function reads the table and evaluates the models; it
+        # returns None, with no filter advanced, when a joint has not been seen
+        self._fused = compile_models(self.models, _gather_inputs(self._plan)).fn
 
     def _friction_scale(self) -> float:
         """ξ of the mode, recomputed only when ``mode`` or ``xi`` changed (it runs every cycle)."""
@@ -84,10 +86,10 @@ class CompensationController:
     def commands(self, t: float, fb: Mapping[int, JointFeedback]) -> dict[int, float]:
         if self.mode is _OFF:
             return dict.fromkeys(self._nodes, 0.0)
+        out: dict[int, float] | None = self._fused(fb, self._friction_scale())  # type: ignore[arg-type,assignment]
+        if out is not None:
+            return out
         x = self._x
-        if self._gather(fb, x):  # every joint seen: the straight-line gather
-            cur = self._compiled.fn(x, self._friction_scale())
-            return dict(zip(self._nodes, cur, strict=True))
         unseen = None
         k = 0
         get, isfinite, tanh = fb.get, math.isfinite, math.tanh
@@ -117,33 +119,31 @@ class CompensationController:
         return False
 
 
-def _compile_gather(
-    plan: list[tuple[int, ShapingState, float | None]],
-) -> Callable[[Mapping[int, JointFeedback], list[float]], bool]:
-    """The model's inputs (q, shaped q̇, T, friction weight per joint) as straight-line code;
-    False, with nothing written and no filter advanced, when a joint has not been seen (the
-    general loop then does it)."""
-    lines = ["def gather(fb, x):", "    get = fb.get"]
+def _gather_inputs(plan: list[tuple[int, ShapingState, float | None]]) -> Inputs:
+    """The model's inputs (q, shaped q̇, T, friction weight per joint) read straight from
+    the feedback table, as the general loop in ``commands`` reads them: all joints checked
+    seen first (else None: nothing read, no filter advanced), then joint by joint."""
+    prologue = ["    get = fb.get"]
     ns: dict[str, object] = {"NEVER": NEVER, "isfinite": math.isfinite, "tanh": math.tanh}
-    for k, (node, _, _) in enumerate(plan):
-        lines += [
+    for k, (node, shaper, width) in enumerate(plan):
+        prologue += [
             f"    j{k} = get({node})",
             f"    if j{k} is None or j{k}.encoder_cycle == NEVER or j{k}.current_cycle == NEVER:",
-            "        return False",
+            "        return None",
         ]
-    for k, (_, shaper, width) in enumerate(plan):
-        b = 4 * k
-        lines.append(f"    x[{b}] = j{k}.q")
         if width is not None:
             ns[f"W{k}"] = width
-            lines += [
-                f"    qd = x[{b + 1}] = j{k}.qd",
-                f"    x[{b + 3}] = tanh(abs(qd) / W{k})",
-            ]
         else:
             ns[f"S{k}"] = shaper
-            lines.append(f"    x[{b + 1}], x[{b + 3}] = S{k}.apply(j{k}.qd)")
-        lines += [f"    t = j{k}.temp", f"    x[{b + 2}] = t if isfinite(t) else 25.0"]
-    lines.append("    return True")
-    exec("\n".join(lines), ns)  # noqa: S102 - source built above from the node list
-    return ns["gather"]  # type: ignore[return-value]
+
+    def joint_lines(k: int) -> list[str]:
+        width = plan[k][2]
+        lines = [f"    q = j{k}.q"]
+        if width is not None:  # ShapingState.apply without filter or deadband, inline
+            lines += [f"    qd = j{k}.qd", f"    w{k} = tanh(abs(qd) / W{k})"]
+        else:
+            lines.append(f"    qd, w{k} = S{k}.apply(j{k}.qd)")
+        lines += [f"    t = j{k}.temp", "    temp = t if isfinite(t) else 25.0"]
+        return lines
+
+    return Inputs("fb, scale", tuple(prologue), joint_lines, ns, as_dict=True)

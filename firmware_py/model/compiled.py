@@ -291,22 +291,46 @@ class CompiledModels:
         return self.fn(x, friction_scale(mode, xi))
 
 
-def compile_models(models: Mapping[int, JointModel]) -> CompiledModels:
+@dataclass(frozen=True)
+class Inputs:
+    """Where a generated model function reads its inputs, when not from ``x``: its
+    parameters (``scale`` among them), lines before the first joint (they may return early),
+    and per joint k the lines that set ``q``, ``qd``, ``temp`` and ``w{k}`` (the friction
+    weight), with the names those lines use. The controller reads its feedback table so."""
+
+    args: str
+    prologue: tuple[str, ...]
+    joint_lines: Callable[[int], list[str]]
+    names: Mapping[str, object]
+    as_dict: bool = False  # return {node: current}, not a list in the joints' order
+
+
+def compile_models(
+    models: Mapping[int, JointModel], inputs: Inputs | None = None
+) -> CompiledModels:
     """One function ``f(x, scale)`` for all joints: x = [q, qd, temp, w] per joint in
     ``models``' order (w: the friction weight of the controller's shaping), ``scale`` = ξ of
     the mode (0 in gravity mode: no friction or back-EMF terms). The arithmetic follows
-    ``JointModel.command`` term by term, in the same order."""
+    ``JointModel.command`` term by term, in the same order. With ``inputs`` the function
+    reads its inputs as those say (the same arithmetic after the reads)."""
     nodes = tuple(models)
     ns = dict(_NS_BASE)
-    body: list[str] = []
+    if inputs is not None:
+        ns.update(inputs.names)
+    body: list[str] = list(inputs.prologue) if inputs is not None else []
     outs: list[str] = []
     generic: list[str] = []
     for k, node in enumerate(nodes):
         model = models[node]
         ctx = _Ctx(k)
-        ctx.lines.append(f"    q = x[{4 * k}]")
-        ctx.lines.append(f"    qd = x[{4 * k + 1}]")
-        ctx.lines.append(f"    temp = x[{4 * k + 2}]")
+        if inputs is None:
+            ctx.lines.append(f"    q = x[{4 * k}]")
+            ctx.lines.append(f"    qd = x[{4 * k + 1}]")
+            ctx.lines.append(f"    temp = x[{4 * k + 2}]")
+            weight = f"x[{4 * k + 3}]"
+        else:
+            ctx.lines += inputs.joint_lines(k)
+            weight = f"w{k}"
         groups: dict[Group, list[str]] = {g: [] for g in Group}
         # gravity first (every other term may read ig), then the rest in the model's order
         order = sorted(
@@ -336,14 +360,19 @@ def compile_models(models: Mapping[int, JointModel]) -> CompiledModels:
         fric, elec = groups[Group.FRICTION], groups[Group.ELECTRICAL]
         if fric or elec:
             # as JointModel.command: ξ·w scales friction, and w = 0 (at rest) drops back-EMF too
-            body.append(f"    w = scale * x[{4 * k + 3}]")
+            body.append(f"    w = scale * {weight}")
             body.append("    if w:")
             if fric:
                 body.append(f"        o{k} = o{k} + w * ({' + '.join(['0.0', *fric])})")
             for e in elec:
                 body.append(f"        o{k} = o{k} + {e}")
         outs.append(f"o{k}")
-    src = "def commands(x, scale):\n" + "\n".join(body) + f"\n    return [{', '.join(outs)}]\n"
+    args = "x, scale" if inputs is None else inputs.args
+    if inputs is not None and inputs.as_dict:
+        result = "{" + ", ".join(f"{n}: {o}" for n, o in zip(nodes, outs, strict=True)) + "}"
+    else:
+        result = f"[{', '.join(outs)}]"
+    src = f"def commands({args}):\n" + "\n".join(body) + f"\n    return {result}\n"
     exec(src, ns)  # noqa: S102 - generated from the models' terms above
     return CompiledModels(nodes, ns["commands"], src, generic)  # type: ignore[arg-type]
 
