@@ -10,6 +10,11 @@ import pytest
 
 import firmware_py  # noqa: E402, F401  (one BLAS thread, set before numpy loads: see its __init__)
 
+# python-can's own configuration names every command's default bus (CAN_INTERFACE, ...): a
+# developer's setting must not send the tests' commands (or their subprocesses) to that bus.
+for _name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+    os.environ.pop(_name, None)
+
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
 # machine: the arm's three took 590-900 s each at load 13, a tenth of the suite's test time),
 # started first so that no worker is left running one of them alone at the end: longest-first

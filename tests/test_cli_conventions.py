@@ -287,8 +287,8 @@ def test_every_interface_help_says_its_default_and_the_other_one(
     for tool, argv in ((fw_dump, []), (fw_monitor, []), (fw_busload, ["measure"])):
         with pytest.raises(SystemExit):
             tool.main([*argv, "--help"])
-        text = " ".join(capsys.readouterr().out.split())
-        assert "(default socketcan:" in text, (tool.__name__, text)
+        text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse's wraps
+        assert "python-can's; else default socketcan:" in text, (tool.__name__, text)
         assert "firmware-py's own commands default to virtual" in text, tool.__name__
 
 

@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -107,14 +108,85 @@ def quantity(kind: str, bare: str | None = None, to: str | None = None) -> Calla
     return convert
 
 
-def interface_help(default: str | None, what: str = "") -> str:
+_CAN_ENV = {"interface": "CAN_INTERFACE", "channel": "CAN_CHANNEL", "bitrate": "CAN_BITRATE"}
+NO_PYTHON_CAN = (
+    "python-can's CAN_INTERFACE/CAN_CHANNEL and ~/.canrc are not read here: they name the bus "
+    "you use, and simulated drives there could meet a real robot"
+)
+
+
+def python_can_config() -> dict[str, Any]:
+    """The bus python-can's own configuration names, read as python-can's CLI reads it
+    (``can.util.load_config``: CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE and CAN_CONFIG, then the
+    ``[default]`` section of ~/can.conf, /etc/can.conf, ~/.can, ~/.canrc). Only the keys it
+    sets: ``interface``, ``channel`` (a string) and ``bitrate`` (an int); a python-can user's
+    setup is then every command's default when no flag is given."""
+    from can import CanInterfaceNotImplementedError, util
+
+    try:
+        cfg: dict[str, Any] = dict(util.load_config())
+    except CanInterfaceNotImplementedError:
+        # load_config insists on an interface it knows. Without one, or with an unknown one
+        # (opening the bus then says so, as for -i), the same sources, first one wins
+        cfg = {}
+        for source in (util.load_environment_config(), util.load_file_config()):
+            for key, value in source.items():
+                cfg.setdefault("interface" if key == "bustype" else key, value)
+    out: dict[str, Any] = {}
+    for key in _CAN_ENV:
+        value = cfg.get(key)
+        if value is None or value == "":
+            continue
+        if key == "bitrate":
+            try:
+                value = int(str(value))
+            except ValueError:
+                continue  # not a number: python-can would refuse it too; ours stays
+        out[key] = value if key == "bitrate" else str(value)
+    return out
+
+
+def python_can_source(key: str) -> str:
+    """Where python-can's value for ``key`` came from, for the help texts."""
+    env = _CAN_ENV[key]
+    if os.environ.get(env):
+        return env
+    return "CAN_CONFIG" if os.environ.get("CAN_CONFIG") else "python-can's config file"
+
+
+def bus_default(key: str, fallback: Any) -> Any:
+    """python-can's configured ``key`` (interface, channel, bitrate), else ``fallback``."""
+    return python_can_config().get(key, fallback)
+
+
+def interface_help(default: str | None, what: str = "", python_can: bool = True) -> str:
     """The -i help of every command: its default and why it is that one (virtual for
-    firmware-py, socketcan for the fw-* tools)."""
+    firmware-py, socketcan for the fw-* tools), after python-can's own configuration where
+    the command reads it (``python_can``)."""
     suffix = f" {what}" if what else ""
+    configured = python_can_config().get("interface") if python_can else None
     if default is None:
-        return f"python-can interface{suffix} (no default: -i socketcan -c can0, or --sim)"
-    why = _INTERFACE_WHY.get(default)
-    return f"python-can interface{suffix} (default {default}" + (f": {why})" if why else ")")
+        text = "no default: -i socketcan -c can0, or --sim"
+    else:
+        why = _INTERFACE_WHY.get(default)
+        text = f"default {default}" + (f": {why}" if why else "")
+    if configured is not None:
+        source = python_can_source("interface")
+        return f"python-can interface{suffix} ({configured}, from {source}; without it: {text})"
+    if python_can:
+        where = "CAN_INTERFACE or ~/.canrc, python-can's"
+        return f"python-can interface{suffix} ({where}; else {text})"
+    return f"python-can interface{suffix} ({text}; {NO_PYTHON_CAN})"
+
+
+def channel_help(default: str | None, what: str = "") -> str:
+    """The -c help: python-can's configured channel, or the command's own default."""
+    suffix = f" {what}" if what else ""
+    configured = python_can_config().get("channel")
+    if configured is not None:
+        shown = f"{configured}, from {python_can_source('channel')}"
+        return f"bus channel{suffix} ({shown}; without it: {default or 'none'})"
+    return f"bus channel{suffix} (CAN_CHANNEL or ~/.canrc, python-can's; else {default or 'none'})"
 
 
 def add_bus_arguments(
@@ -122,14 +194,35 @@ def add_bus_arguments(
     interface: str | None = None,
     channel: str | None = None,
     what: str = "",
+    python_can: bool = True,
+    config_first: bool = False,
 ) -> None:
-    """python-can's spellings: -i/--interface, -c/--channel, -b/--bitrate."""
+    """python-can's spellings: -i/--interface, -c/--channel, -b/--bitrate. With
+    ``python_can`` (the default) a flag not given is python-can's configured one, then the
+    command's; without it (emulate, demo) python-can's configuration is not read. With
+    ``config_first`` the robot config's bus comes before python-can's: the defaults stay
+    None and the command calls ``fill_from_python_can`` after reading its config."""
     suffix = f" {what}" if what else ""
-    p.add_argument("-i", "--interface", default=interface, help=interface_help(interface, what))
-    p.add_argument(
-        "-c", "--channel", default=channel, help=f"bus channel{suffix} ({channel or 'see below'})"
+    pc = python_can_config() if python_can and not config_first else {}
+    ihelp = interface_help(interface, what, python_can)
+    chelp = channel_help(channel, what) if python_can else f"bus channel{suffix} ({channel})"
+    bhelp = "bus bitrate [bit/s]" + (
+        " (CAN_BITRATE or ~/.canrc, python-can's)" if python_can else ""
     )
-    p.add_argument("-b", "--bitrate", type=int, default=None, help="bus bitrate [bit/s]")
+    if config_first:
+        ihelp, chelp, bhelp = (
+            h.replace(" (", " (--config's, then ", 1) for h in (ihelp, chelp, bhelp)
+        )
+    p.add_argument("-i", "--interface", default=pc.get("interface", interface), help=ihelp)
+    p.add_argument("-c", "--channel", default=pc.get("channel", channel), help=chelp)
+    p.add_argument("-b", "--bitrate", type=int, default=pc.get("bitrate"), help=bhelp)
+
+
+def fill_from_python_can(args: argparse.Namespace) -> None:
+    """The bus options not given (None) from python-can's configuration."""
+    for key, value in python_can_config().items():
+        if getattr(args, key, None) is None:
+            setattr(args, key, value)
 
 
 def add_daemon_arguments(p: argparse.ArgumentParser | Any) -> None:
@@ -137,10 +230,15 @@ def add_daemon_arguments(p: argparse.ArgumentParser | Any) -> None:
     p.add_argument(
         "-i",
         "--interface",
-        default=DEFAULT_INTERFACE,
+        default=bus_default("interface", DEFAULT_INTERFACE),
         help=interface_help(DEFAULT_INTERFACE, "of the daemon"),
     )
-    p.add_argument("-c", "--channel", default="firmware_py", help="the daemon's channel")
+    p.add_argument(
+        "-c",
+        "--channel",
+        default=bus_default("channel", "firmware_py"),
+        help=channel_help("firmware_py", "of the daemon"),
+    )
     p.add_argument("--socket", type=Path, default=None, help="the daemon's control socket")
 
 

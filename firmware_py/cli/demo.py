@@ -74,7 +74,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "-i",
         "--interface",
         default=DEFAULT_INTERFACE,
-        help=interface_help(DEFAULT_INTERFACE) + "; socketcan runs the emulator as a process",
+        help=interface_help(DEFAULT_INTERFACE, python_can=False)
+        + "; socketcan runs the emulator as a process",
     )
     p.add_argument("-c", "--channel", default=None, help="bus channel (vcan0 for socketcan)")
     p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 100 on vcan)")

@@ -46,7 +46,7 @@ from firmware_py.protocol import (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0")
+    add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0", python_can=False)
     p.add_argument("--scenario", default="teo_shoulder", help="name or TOML path (teo_shoulder)")
     p.add_argument("--joints", type=int, default=1, help="number of joints, nodes 1..N (1)")
     p.add_argument("--nodes", default=None, help="explicit node ids, e.g. 1,2,5")

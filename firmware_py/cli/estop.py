@@ -31,7 +31,12 @@ import time
 
 import can
 
-from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help
+from firmware_py.cli.conventions import (
+    DEFAULT_INTERFACE,
+    bus_default,
+    channel_help,
+    interface_help,
+)
 from firmware_py.protocol import Codec, EStopAction, EStopReason, FrameKind, default_codec
 from firmware_py.protocol.control_socket import SocketDirError, find_daemon, request
 from firmware_py.protocol.enums import ESTOP_SOURCE_OPERATOR_TOOL
@@ -76,9 +81,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="reason carried in the frame (default: operator)",
     )
     p.add_argument(
-        "-i", "--interface", default=DEFAULT_INTERFACE, help=interface_help(DEFAULT_INTERFACE)
+        "-i",
+        "--interface",
+        default=bus_default("interface", DEFAULT_INTERFACE),
+        help=interface_help(DEFAULT_INTERFACE),
     )
-    p.add_argument("-c", "--channel", default="firmware_py", help="bus channel (firmware_py)")
+    p.add_argument(
+        "-c",
+        "--channel",
+        default=bus_default("channel", "firmware_py"),
+        help=channel_help("firmware_py"),
+    )
     p.add_argument("--repeat", type=int, default=1, help="send this many times, 10 ms apart")
 
 

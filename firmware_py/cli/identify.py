@@ -54,6 +54,7 @@ from firmware_py.cli.conventions import (
     add_json_argument,
     add_out_argument,
     add_plot_argument,
+    fill_from_python_can,
     out_dir,
     progress_enabled,
     quantity,
@@ -110,7 +111,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
     src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
-    add_bus_arguments(src, what="of a live bus")
+    add_bus_arguments(src, what="of a live bus", config_first=True)
     src.add_argument("--config", help="robot config TOML for a live bus (limits, rate)")
     p.add_argument(
         "--rate", type=quantity("frequency"), default=None, help="loop rate [Hz] (1000; config)"
@@ -263,8 +264,14 @@ def run(args: argparse.Namespace) -> int:
             return 2
         args.interface = args.interface or live.interface
         args.channel = args.channel or live.channel
+    if not args.sim:
+        fill_from_python_can(args)  # after --config: the robot's file names its own bus
     if not args.sim and not (args.interface and args.channel):
-        print("firmware-py identify: give --sim, or --interface and --channel", file=sys.stderr)
+        print(
+            "firmware-py identify: give --sim, or --interface and --channel (or set python-can's"
+            " CAN_INTERFACE and CAN_CHANNEL)",
+            file=sys.stderr,
+        )
         return 2
     try:
         sc = None

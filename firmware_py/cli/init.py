@@ -20,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from firmware_py.cli.conventions import TOOLS_INTERFACE
+from firmware_py.cli.conventions import TOOLS_INTERFACE, bus_default
 from firmware_py.protocol import plan_load
 from firmware_py.protocol.busload import WARN_LOAD
 
@@ -36,12 +36,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-i",
         "--interface",
-        default=TOOLS_INTERFACE,
-        help="python-can interface written into robot.toml (default socketcan: init writes a "
-        "real robot's config; firmware-py's commands default to virtual without one)",
+        default=bus_default("interface", TOOLS_INTERFACE),
+        help="python-can interface written into robot.toml (CAN_INTERFACE or ~/.canrc, "
+        "python-can's; else socketcan: init writes a real robot's config; firmware-py's "
+        "commands default to virtual without one)",
     )
-    p.add_argument("-c", "--channel", default="can0", help="bus channel (can0)")
-    p.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
+    p.add_argument(
+        "-c",
+        "--channel",
+        default=bus_default("channel", "can0"),
+        help="bus channel (CAN_CHANNEL or ~/.canrc, python-can's; else can0)",
+    )
+    p.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        default=bus_default("bitrate", 1_000_000),
+        help="bit/s (CAN_BITRATE or ~/.canrc, python-can's; else 1000000)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
 
 

@@ -25,6 +25,8 @@ removed on every exit but SIGKILL (the next daemon replaces a dead one's).
 
 Examples:
   firmware-py run                                   # virtual bus, shipped config and model
+  CAN_INTERFACE=socketcan CAN_CHANNEL=can0 firmware-py run   # python-can's configuration
+                                                # (also ~/.canrc [default]) names the bus
   firmware-py run --interface socketcan --channel can0 --config robot.toml --model model.toml
   firmware-py run --mode lfzg --xi 0.5 --rt --record session.log --duration 60
   firmware-py run --config jitri5 --mode zfzg   # a whole arm: g(q) from its URDF, payload,
@@ -43,7 +45,13 @@ import sys
 import time
 from pathlib import Path
 
-from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help, quantity
+from firmware_py.cli.conventions import (
+    DEFAULT_INTERFACE,
+    channel_help,
+    interface_help,
+    python_can_config,
+    quantity,
+)
 from firmware_py.control import (
     CompensationController,
     ConfigError,
@@ -66,14 +74,25 @@ DEFAULT_CONFIG = "teo_shoulder"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="robot config TOML (teo_shoulder)")
+    p.add_argument(
+        "--config",
+        help="robot config TOML; its bus comes before python-can's (default: the shipped "
+        f"{DEFAULT_CONFIG}, whose bus python-can's configuration replaces)",
+    )
     p.add_argument(
         "-i",
         "--interface",
-        help=interface_help(DEFAULT_INTERFACE).replace("(default", "(the config's; else", 1),
+        help=interface_help(DEFAULT_INTERFACE).replace(" (", " (--config's, then ", 1),
     )
-    p.add_argument("-c", "--channel", help="bus channel, e.g. can0 (config)")
-    p.add_argument("-b", "--bitrate", type=int, help="bus bitrate for the load check (config)")
+    p.add_argument(
+        "-c", "--channel", help=channel_help("firmware_py").replace(" (", " (--config's, then ", 1)
+    )
+    p.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        help="bus bitrate for the load check (--config's, then CAN_BITRATE or ~/.canrc)",
+    )
     p.add_argument("--model", type=Path, help="model file from `firmware-py fit` (config)")
     p.add_argument(
         "--rate", type=quantity("frequency"), dest="rate_hz", help="loop rate [Hz] (config: 1000)"
@@ -155,13 +174,16 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(text, flush=True)
 
+    # flags, then a config given with --config, then python-can's own configuration, then the
+    # shipped config's bus (python-can's CLI reads the same CAN_INTERFACE/CAN_CHANNEL/~/.canrc)
+    pc = python_can_config() if args.config is None else {}
     try:
         cfg = (
-            load_config(args.config)
+            load_config(args.config or DEFAULT_CONFIG)
             .with_overrides(
-                interface=args.interface,
-                channel=args.channel,
-                bitrate=args.bitrate,
+                interface=args.interface or pc.get("interface"),
+                channel=args.channel or pc.get("channel"),
+                bitrate=args.bitrate or pc.get("bitrate"),
                 rate_hz=args.rate_hz,
                 mode=args.mode,
                 xi=args.xi,

@@ -18,7 +18,13 @@ from typing import Any, NoReturn
 
 import can
 
-from firmware_py.cli.conventions import TOOLS_INTERFACE, interface_help
+from firmware_py.cli.conventions import (
+    TOOLS_INTERFACE,
+    bus_default,
+    interface_help,
+    python_can_config,
+    python_can_source,
+)
 from firmware_py.protocol.candump import timestamp_ns
 
 INTERFACES = ("virtual", "socketcan", "udp_multicast")
@@ -48,11 +54,18 @@ class ToolParser(argparse.ArgumentParser):
             if getattr(a, "channel", None) not in (None, opt):
                 self.error(f"channel given twice: {a.channel} and -c {opt}")
             a.channel = opt
+        if hasattr(a, "channel") and a.channel is None and getattr(a, "file", None) is None:
+            a.channel = python_can_config().get("channel")  # python-can's CAN_CHANNEL, ~/.canrc
         return a
 
 
 def add_channel_arguments(p: argparse.ArgumentParser, channel_help: str) -> None:
     """The channel as can-utils takes it (positional) or as python-can does (-c/--channel)."""
+    configured = python_can_config().get("channel")
+    if configured is not None:
+        channel_help += f" (default {configured}, from {python_can_source('channel')})"
+    else:
+        channel_help += " (default: CAN_CHANNEL or ~/.canrc, python-can's)"
     p.add_argument("channel", nargs="?", help=channel_help)
     p.add_argument(
         "-c", "--channel", dest="channel_option", metavar="CHANNEL", help="the same, as an option"
@@ -65,7 +78,7 @@ def add_source_arguments(p: argparse.ArgumentParser, channel_help: str) -> None:
     p.add_argument(
         "-i",
         "--interface",
-        default=TOOLS_INTERFACE,
+        default=bus_default("interface", TOOLS_INTERFACE),
         choices=INTERFACES,
         help=interface_help(TOOLS_INTERFACE, "for live input"),
     )

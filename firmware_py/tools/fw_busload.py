@@ -22,6 +22,7 @@ from typing import Any
 from firmware_py.cli.conventions import (
     TOOLS_INTERFACE,
     add_json_argument,
+    bus_default,
     interface_help,
     write_json,
 )
@@ -403,12 +404,18 @@ def build_parser() -> ToolParser:
     me.add_argument(
         "-i",
         "--interface",
-        default=TOOLS_INTERFACE,
+        default=bus_default("interface", TOOLS_INTERFACE),
         choices=("virtual", "socketcan"),
         help=interface_help(TOOLS_INTERFACE, "for live input"),
     )
     me.add_argument("--file", type=Path, help="capture (.log .asc .blf)")
-    me.add_argument("-b", "--bitrate", type=int, default=DEFAULT_BITRATE, help="bit/s (default 1M)")
+    me.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        default=bus_default("bitrate", DEFAULT_BITRATE),
+        help="bit/s (CAN_BITRATE or ~/.canrc, python-can's; else 1M)",
+    )
     me.add_argument("--duration", type=float, help="live: stop after this many seconds")
     me.add_argument("--interval", type=float, default=1.0, help="live: seconds per line")
     add_json_argument(me, "the measurement")
@@ -425,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.command == "plan":
         return _plan(p, a, codec)
     if (a.file is None) == (a.channel is None):
-        p.error("measure needs a live channel or --file CAPTURE (one of them)")
+        p.error("measure needs a live channel (or CAN_CHANNEL) or --file CAPTURE (one of them)")
     if a.bitrate <= 0:
         p.error("--bitrate must be positive")
     if a.file is None:

@@ -122,7 +122,7 @@ def main(
     a = p.parse_args(argv)
     out = out or sys.stdout
     if a.file is None and a.channel is None:
-        p.error("give a CAN channel (e.g. vcan0) or --file CAPTURE")
+        p.error("give a CAN channel (e.g. vcan0, or CAN_CHANNEL) or --file CAPTURE")
     name, flt = "any", FrameFilter()
     try:
         if a.channel:

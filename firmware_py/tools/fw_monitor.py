@@ -26,7 +26,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from firmware_py.cli.conventions import STDOUT, add_json_argument, write_json
+from firmware_py.cli.conventions import STDOUT, add_json_argument, bus_default, write_json
 from firmware_py.protocol.busload import DEFAULT_BITRATE, frame_bits_exact
 from firmware_py.protocol.candump import (
     FLAG_BAD_CRC,
@@ -509,7 +509,13 @@ def main(
     add_source_arguments(p, "CAN channel, e.g. vcan0")
     p.add_argument("--model", type=Path, help="model file: adds each joint's residual [A]")
     p.add_argument("--watchdog-ms", type=float, default=20.0, help="drive watchdog (default 20)")
-    p.add_argument("-b", "--bitrate", type=int, default=DEFAULT_BITRATE, help="for the bus load")
+    p.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        default=bus_default("bitrate", DEFAULT_BITRATE),
+        help="for the bus load (CAN_BITRATE or ~/.canrc, python-can's; else 1000000)",
+    )
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     add_json_argument(p, "one snapshot, then exit;")
     p.add_argument(
@@ -526,7 +532,7 @@ def main(
     a = p.parse_args(argv)
     out = out or sys.stdout
     if (a.file is None) == (a.channel is None):
-        p.error("give a live CAN channel (e.g. vcan0) or --file CAPTURE (one of them)")
+        p.error("give a live CAN channel (vcan0, or CAN_CHANNEL) or --file CAPTURE (one of them)")
     if a.watchdog_ms <= 0 or a.bitrate <= 0 or a.duration <= 0:
         p.error("--watchdog-ms, --bitrate and --duration must be positive")
     if a.file is not None:
