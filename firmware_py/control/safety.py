@@ -102,6 +102,12 @@ class Safety:
             n: min(COMMAND_FAULT_FACTOR * lim.current, sys.float_info.max)
             for n, lim in self.limits.items()
         }
+        # per joint for limit_into: (the clamp, the slew step per cycle as ``limit`` computes
+        # it, the clamp as a finite float for the common case's one comparison)
+        self._limit_plan = {
+            n: (lim.current, lim.slew_A_per_s * self._dt, min(lim.current, sys.float_info.max))
+            for n, lim in self.limits.items()
+        }
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
         self.stuck_cycles = max(1, round(STUCK_S * self.config.rate_hz))
@@ -382,16 +388,13 @@ class Safety:
     ) -> None:
         """``out[n] = also[n] = limit(n, scale * cmds.get(n, 0.0))`` for every node, in one
         loop (the packed layouts' cycle; a test checks it against ``limit`` node by node)."""
-        get, prev, lims, isfinite = cmds.get, self.prev, self.limits, math.isfinite
-        dt = self._dt
+        get, prev, plan, isfinite = cmds.get, self.prev, self._limit_plan, math.isfinite
         for node in nodes:
-            lim = lims[node]
+            top, step, inside = plan[node]
             current = scale * get(node, 0.0)
-            top = lim.current
             p = prev[node]
-            step = lim.slew_A_per_s * dt
-            # the common case: finite, within the clamp and the slew step, nothing to count
-            if isfinite(current) and -top <= current <= top and p - step <= current <= p + step:
+            # the common case: within the clamp (so finite: ``inside`` is) and the slew step
+            if -inside <= current <= inside and p - step <= current <= p + step:
                 prev[node] = out[node] = also[node] = current
                 continue
             if not isfinite(current):
