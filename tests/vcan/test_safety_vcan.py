@@ -10,6 +10,7 @@ import json
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -23,7 +24,6 @@ from test_two_process import (  # tests/vcan is on sys.path (pytest's prepend im
     _cli,
     _config,
     _daemon,
-    _drain,
     _emulator,
     _no_leftovers,  # noqa: F401 - the autouse fixture that kills what a test left
     _quiet_bus_or_fail,
@@ -46,6 +46,21 @@ def _modes(frames: list[can.Message]) -> list[int]:
     return out
 
 
+def _frames_after(
+    bus: can.BusABC, t0: float, enough: Callable[[list[can.Message]], bool]
+) -> list[can.Message]:
+    """The frames the kernel stamped at or after ``t0`` (SocketCAN receive time, the guest's
+    wall clock), read until ``enough`` says so: whatever the socket queued before is skipped
+    however long its backlog is. HANG_S only bounds a hang."""
+    out: list[can.Message] = []
+    end = time.monotonic() + HANG_S
+    while time.monotonic() < end and not enough(out):
+        m = bus.recv(0.05)
+        if m is not None and m.timestamp >= t0:
+            out.append(m)
+    return out
+
+
 def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> None:
     """Failure 2: `cansend vcan0 001#02010000` (a clear claiming source 0) released the
     daemon's latch and 1.3 A flowed again."""
@@ -56,23 +71,26 @@ def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> N
         r = subprocess.run(_cli("estop", *BASE), capture_output=True, text=True, timeout=HANG_S)
         assert r.returncode == 0, r.stderr
         daemon.wait_for("E-STOP OPERATOR|e-stop heard from source 254")
+        t_clear = time.time()
         for source in (0, 1, 254):  # the daemon's own source, a drive's, the operator tool's
             bus.send(
                 can.Message(arbitration_id=0x001, data=[2, 1, source, 0], is_extended_id=False)
             )
         daemon.wait_for("e-stop clear frame from source 0 ignored")
-        _drain(bus, 0.3)  # what the socket queued before: setpoints from before the e-stop
-        frames = _drain(bus, 1.0)  # 100 cycles after the clear frames
+        # the 100 setpoints after the clear frames (stamped after them: the backlog of frames
+        # from before the e-stop, however long, is not judged)
+        frames = _frames_after(bus, t_clear, lambda fs: len(_modes(fs)) >= 100)
         modes = _modes(frames)
-        assert modes and set(modes) == {SetpointMode.DISABLE}, modes
+        assert len(modes) >= 100 and set(modes) == {SetpointMode.DISABLE}, modes
         before = len(daemon.lines)
+        t_op = time.time()
         r = subprocess.run(
             _cli("estop", "--clear", *BASE), capture_output=True, text=True, timeout=HANG_S
         )
         assert r.returncode == 0 and "e-stop cleared" in r.stdout, r.stdout + r.stderr
         daemon.wait_for("by the operator", after=before)
         daemon.wait_for("all joints fresh, running", after=before)
-        resumed = _modes(_drain(bus, 0.5))
+        resumed = _modes(_frames_after(bus, t_op, lambda fs: SetpointMode.CURRENT in _modes(fs)))
     assert daemon.stop() == 0
     emu.stop()
     assert SetpointMode.CURRENT in resumed
@@ -104,7 +122,10 @@ def test_interface_down_is_a_latched_bus_fault_until_the_operator_clears(tmp_pat
     assert up.returncode == 0, up.stderr
     daemon.wait_for("the bus is back")
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
-        frames = _drain(bus, 1.0)
+        # 100 setpoints and an e-stop re-assert after the bus came back
+        frames = _frames_after(
+            bus, 0.0, lambda fs: len(_modes(fs)) >= 100 and any(f.arbitration_id == 1 for f in fs)
+        )
         modes = _modes(frames)
         assert modes and set(modes) == {SetpointMode.DISABLE}, modes  # no current by itself
         estops = [
@@ -112,12 +133,13 @@ def test_interface_down_is_a_latched_bus_fault_until_the_operator_clears(tmp_pat
         ]
         assert estops and all(e["reason"] == EStopReason.BUS_FAULT for e in estops)
         before = len(daemon.lines)
+        t_op = time.time()
         r = subprocess.run(
             _cli("estop", "--clear", *BASE), capture_output=True, text=True, timeout=HANG_S
         )
         assert r.returncode == 0, r.stdout + r.stderr
         daemon.wait_for("all joints fresh, running", after=before)
-        resumed = _modes(_drain(bus, 0.5))
+        resumed = _modes(_frames_after(bus, t_op, lambda fs: SetpointMode.CURRENT in _modes(fs)))
     assert SetpointMode.CURRENT in resumed
     assert daemon.count("BUS FAULT") == 1  # one line for the episode
     assert daemon.stop() == 0
