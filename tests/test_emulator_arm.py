@@ -366,3 +366,28 @@ def test_an_arm_joints_lubricant_film_drags_as_the_single_joint_emulators_does()
     v_free = _step_response(arm.only_effects(), NODES)
     assert np.abs(v_arm - v_one).max() < 0.02 * np.abs(v_one).max()
     assert np.abs(v_free - v_arm).max() > 0.2 * np.abs(v_one).max()  # the film's drag shows
+
+
+def test_emulate_serves_a_whole_arm_and_refuses_a_node_count_it_does_not_have(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``firmware-py emulate --arm``: six drives on nodes 1..6 from the first millisecond (the
+    kernel is loaded before real time starts), every one on its brake without setpoints."""
+    import json
+
+    from firmware_py.cli.main import main
+
+    out = tmp_path / "emu.json"
+    chan = f"emu-arm-{tmp_path.name}"
+    args = ["emulate", "--arm", "jitri5", "-i", "virtual", "-c", chan, "--seconds", "0.3"]
+    assert main([*args, "--effect", "gear_compliance=on", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [j["node"] for j in doc["joints"]] == NODES
+    assert {j["state"] for j in doc["joints"]} == {"disabled"}
+    assert all(j["q"] == 0.0 for j in doc["joints"])  # held on the brakes, straight up
+    assert doc["sim_time_s"] > 0.2 and doc["skipped_s"] < 0.1
+    assert "gear_compliance" in capsys.readouterr().err
+    assert main([*args, "--joints", "3"]) == 2
+    assert "6 joints" in capsys.readouterr().err
+    assert main(["emulate", "--arm", "nope", "--seconds", "0.1"]) == 2
+    assert "no arm 'nope'" in capsys.readouterr().err

@@ -2,13 +2,16 @@
 
 Each joint is a copy of the scenario's joint on nodes 1..N: it answers setpoints, SYNC,
 DriveCommand and EStop frames as a drive would, and sends Encoder and Current feedback and a
-Status heartbeat. Effects can be switched and tuned from the command line.
+Status heartbeat. Effects can be switched and tuned from the command line. With --arm, a whole
+emulated arm (its URDF's coupled dynamics, one drive per joint on nodes 1..n) answers instead,
+so the daemon or `identify --arm` can run against it from another process.
 
 examples:
   firmware-py emulate                                   # teo_shoulder, 1 joint, virtual bus
   firmware-py emulate --interface socketcan --channel vcan0 --joints 6
   firmware-py emulate --scenario jitri_link --effect stribeck=on --set stribeck.fs_Nm=9
   firmware-py emulate --effect viscous=off --timeout-action damp --watchdog-ms 50
+  firmware-py emulate --arm jitri5 -i socketcan -c vcan0   # the 6-joint arm, nodes 1..6
   firmware-py emulate --list                            # scenarios and their effects
   with-netns firmware-py emulate --interface udp_multicast --channel 239.74.163.2
 """
@@ -34,6 +37,7 @@ from firmware_py.cli.conventions import (
     write_json,
 )
 from firmware_py.emulator import EFFECT_DEFAULTS, EmulatorNode, Scenario, load_scenario
+from firmware_py.emulator.arm import ArmScenario, load_arm
 from firmware_py.emulator.scenario import scenario_names
 from firmware_py.protocol import (
     BusOverloadError,
@@ -48,6 +52,11 @@ from firmware_py.protocol import (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0")
     p.add_argument("--scenario", default="teo_shoulder", help="name or TOML path (teo_shoulder)")
+    p.add_argument(
+        "--arm",
+        help="a whole emulated arm instead: jitri5 or its TOML (nodes 1..n; --effect and"
+        " --set apply to every joint)",
+    )
     p.add_argument("--joints", type=int, default=1, help="number of joints, nodes 1..N (1)")
     p.add_argument("--nodes", default=None, help="explicit node ids, e.g. 1,2,5")
     p.add_argument("--feedback-hz", type=float, default=None, help="feedback rate (1000)")
@@ -104,6 +113,35 @@ def build_scenario(
     """A scenario with the command line's ``--effect NAME=on|off`` and ``--set
     EFFECT.PARAM=VALUE`` switches and drive settings applied (shared with ``identify --sim``)."""
     sc = load_scenario(scenario)
+    return _apply(sc, effects, sets, feedback_hz, status_hz, watchdog_ms, timeout_action, sync)
+
+
+def build_arm(
+    arm: str | Path,
+    effects: Sequence[str] = (),
+    sets: Sequence[str] = (),
+    *,
+    feedback_hz: float | None = None,
+    status_hz: float | None = None,
+    watchdog_ms: float | None = None,
+    timeout_action: str | None = None,
+    sync: bool = False,
+) -> ArmScenario:
+    """An emulated arm with the same switches as ``build_scenario``, on every joint."""
+    a = load_arm(arm)
+    return _apply(a, effects, sets, feedback_hz, status_hz, watchdog_ms, timeout_action, sync)
+
+
+def _apply(
+    sc: Any,
+    effects: Sequence[str],
+    sets: Sequence[str],
+    feedback_hz: float | None,
+    status_hz: float | None,
+    watchdog_ms: float | None,
+    timeout_action: str | None,
+    sync: bool,
+) -> Any:
     switches: dict[str, Any] = {}
     for e in effects:
         name, on = _parse_on_off(e)
@@ -136,7 +174,7 @@ def build_scenario(
     return sc.replace_drive(**drive) if drive else sc
 
 
-def _load_rates(sc: Scenario, nodes: list[int]) -> list[FrameRate]:
+def _load_rates(sc: Scenario | ArmScenario, nodes: list[int]) -> list[FrameRate]:
     codec = default_codec()
     rates = []
     fb = 0.0 if sc.drive.sync_mode else sc.drive.feedback_hz
@@ -197,9 +235,11 @@ def run(args: argparse.Namespace) -> int:
     if args.list:
         _list()
         return 0
+    sc: Scenario | ArmScenario
     try:
-        sc = build_scenario(
-            args.scenario,
+        build = build_arm if args.arm else build_scenario
+        sc = build(
+            args.arm or args.scenario,
             args.effect,
             args.set,
             feedback_hz=args.feedback_hz,
@@ -212,11 +252,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"firmware-py emulate: {e}", file=sys.stderr)
         return 2
     try:
+        joints = sc.n if isinstance(sc, ArmScenario) else args.joints
         nodes = (
-            [int(x) for x in args.nodes.split(",")]
-            if args.nodes
-            else list(range(1, args.joints + 1))
+            [int(x) for x in args.nodes.split(",")] if args.nodes else list(range(1, joints + 1))
         )
+        if isinstance(sc, ArmScenario) and (len(nodes) != sc.n or args.joints not in (1, sc.n)):
+            raise ValueError(f"arm {sc.name} has {sc.n} joints, one node each")
         bad = [n for n in nodes if n not in default_codec().nodes]
         if bad or not nodes:
             raise ValueError(f"nodes {bad or nodes} are not in the DBC (1..16)")
@@ -260,9 +301,14 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = EmulatorNode(bus, sc, nodes=nodes, seed=args.seed, trace=args.latency)
+        effects = (
+            sorted({e for j in sc.joints for e in j.effects})
+            if isinstance(sc, ArmScenario)
+            else list(sc.effects)
+        )
         print(
             f"emulating {sc.name} on nodes {nodes} over {args.interface} {args.channel}; "
-            f"effects: {', '.join(sc.effects)}; Ctrl-C to stop",
+            f"effects: {', '.join(effects)}; Ctrl-C to stop",
             file=sys.stderr,
             flush=True,
         )

@@ -301,6 +301,16 @@ class ArmPhysics:
         self.effects: list[Mapping[str, Mapping[str, Any]]] = [j.effects for j in arm.joints]
         self.set_all_effects(self.effects)
         self._resistance()
+        self._load_kernel()
+
+    def _load_kernel(self) -> None:
+        """Load (or compile) the sub-step kernel now, with no sub-step: a real-time emulator's
+        first frame must not wait for it."""
+        K, n = self._K, self.n
+        z, zi, zb = np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.bool_)
+        K.substeps(0, self.dt, self.S.copy(), self._P, np.zeros((0, n)), np.eye(n), z, z, z,
+                   zi, z, zb, z, z, self.cog_a, self.cog_h, self.cog_ph, np.zeros((0, n)),
+                   np.zeros(0), np.zeros(0), np.zeros(0), z, np.zeros(8, np.int64))  # fmt: skip
 
     q = property(lambda self: self.S[self._K.S_Q])
     qd = property(lambda self: self.S[self._K.S_V])
