@@ -50,7 +50,7 @@ from firmware_py.protocol import (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0")
+    add_bus_arguments(p, interface=DEFAULT_INTERFACE, channel="vcan0", python_can=False)
     p.add_argument("--scenario", default="teo_shoulder", help="name or TOML path (teo_shoulder)")
     p.add_argument(
         "--arm",
