@@ -315,14 +315,40 @@ def test_plot_is_a_switch_and_out_says_dir_or_file_on_every_command() -> None:
     assert {"identify", "demo", "compare", "diagnose"} <= set(plots)
     assert all(m in ("DIR", "FILE") for m in outs.values()), outs
     assert outs["fit"] == "FILE" and outs["identify"] == "DIR"
-    # the old form, a path after --plot, says where the PNG goes now: one line, status 2
+    # a path after --plot, where it never was one (identify), says where the PNGs go: one
+    # line, status 2 (demo and compare once took it: test_compare_plot_path_is_deprecated)
     r = subprocess.run(
-        [sys.executable, "-m", "firmware_py", "demo", "--plot", "demo.png"],
+        [sys.executable, "-m", "firmware_py", "identify", "speed-sweep", "--plot", "x.png"],
         capture_output=True,
         text=True,
     )
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert "--plot takes no path (demo.png): the PNG goes into --out DIR" in r.stderr
+    assert "--plot takes no path (x.png): the PNG goes into --out DIR" in r.stderr
+
+
+def test_compare_plot_path_is_deprecated_and_still_writes_that_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The old documented form of demo and compare, ``--plot FILE``, keeps working: the file
+    asked for, a deprecation line on stderr, and no runs/ directory."""
+    data = str(Path(__file__).parent / "data" / "staubli_tx40" / "tx40_axis1.csv")
+    monkeypatch.chdir(tmp_path)
+    model = tmp_path / "m.toml"
+    assert main(["fit", data, "--terms", "offset,coulomb,viscous", "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["compare", data, "--model", str(model), "--plot", "old/ladder-old.png"]) == 0
+    err = capsys.readouterr().err
+    assert "--plot old/ladder-old.png is deprecated" in err and "--out DIR" in err, err
+    assert (tmp_path / "old" / "ladder-old.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "runs").exists()
+    from firmware_py.cli import demo
+    from firmware_py.cli.conventions import CommandParser
+
+    p = CommandParser(prog="firmware-py demo")
+    demo.add_arguments(p)
+    a = p.parse_args(["--no-plot", "--plot", "d.png"])  # the old form turns the plot on
+    assert a.plot is True and a.plot_file == Path("d.png")
+    assert p.parse_args([]).plot_file is None
 
 
 def test_compare_writes_its_plot_into_runs_unless_told(

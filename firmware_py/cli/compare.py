@@ -34,7 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, help="the model file whose history to score")
     p.add_argument("--joint", type=int, help="joint (node) number")
     add_out_argument(p, "compare", "the plot")
-    add_plot_argument(p, "the error falling, version by version (ladder.png)", default=True)
+    add_plot_argument(
+        p, "the error falling, version by version (ladder.png)", default=True, old_path=True
+    )
     add_json_argument(p, "the ladder")
     p.add_argument("--rest-speed", type=float, default=REST_SPEED, help="as for diagnose")
 
@@ -50,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"joint {node}: {len(rungs)} versions scored on {args.data}")
     print(ladder_table(rungs, floor, samples.unit))
     if args.plot:
-        plot = out_dir(args, "compare") / "ladder.png"
+        plot = args.plot_file or out_dir(args, "compare") / "ladder.png"
+        plot.parent.mkdir(parents=True, exist_ok=True)
         plot_ladder(rungs, floor, str(plot))
         print(f"plot: {plot}")
     if args.json:

@@ -68,13 +68,23 @@ class CommandParser(argparse.ArgumentParser):
     def parse_known_args(  # type: ignore[override]
         self, args: list[str] | None = None, namespace: argparse.Namespace | None = None
     ) -> tuple[argparse.Namespace, list[str]]:
-        """As argparse, and a path after the ``--plot`` switch (its old form on demo and
-        compare) is told where the PNG goes now, instead of "unrecognized arguments"."""
+        """As argparse, and a path after the ``--plot`` switch: its old form on demo and
+        compare still writes that file, with a deprecation line (``plot_file``); elsewhere it is
+        told where the PNG goes now, instead of "unrecognized arguments"."""
         ns, extra = super().parse_known_args(args, namespace)
         argv = list(sys.argv[1:] if args is None else args)
         for k, token in enumerate(argv[:-1]):
-            if token == "--plot" and argv[k + 1] in extra and argv[k + 1].endswith(".png"):
-                self.error(f"--plot takes no path ({argv[k + 1]}): the PNG goes into --out DIR")
+            path = argv[k + 1]
+            if token == "--plot" and path in extra and path.endswith(".png"):
+                if not hasattr(ns, "plot_file"):
+                    self.error(f"--plot takes no path ({path}): the PNG goes into --out DIR")
+                print(
+                    f"{self.prog}: --plot {path} is deprecated: --plot is a switch and the PNG "
+                    "goes into --out DIR; writing this one file as asked",
+                    file=sys.stderr,
+                )
+                extra.remove(path)
+                ns.plot, ns.plot_file = True, Path(path)
         return ns, extra
 
 
@@ -290,9 +300,15 @@ def add_out_argument(p: argparse.ArgumentParser | Any, command: str, what: str) 
     )
 
 
-def add_plot_argument(p: argparse.ArgumentParser | Any, what: str, default: bool) -> None:
+def add_plot_argument(
+    p: argparse.ArgumentParser | Any, what: str, default: bool, old_path: bool = False
+) -> None:
     """--plot/--no-plot: a switch on every command, never a path; the PNGs go into --out DIR.
-    On by default where the plot is what the command is for (demo, compare)."""
+    On by default where the plot is what the command is for (demo, compare). ``old_path``:
+    the command once took ``--plot FILE`` (demo, compare); that form still writes FILE, with a
+    deprecation line, into ``args.plot_file`` (None otherwise)."""
+    if old_path:
+        p.set_defaults(plot_file=None)
     p.add_argument(
         "--plot",
         action=argparse.BooleanOptionalAction,

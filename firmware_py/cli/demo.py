@@ -80,7 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-c", "--channel", default=None, help="bus channel (vcan0 for socketcan)")
     p.add_argument("--rate", type=float, default=None, help="loop rate [Hz] (500; 100 on vcan)")
     add_out_argument(p, "demo", "the plot")
-    add_plot_argument(p, "the session's plot (seed 000's Fig. 14)", default=True)
+    add_plot_argument(p, "the session's plot (seed 000's Fig. 14)", default=True, old_path=True)
     p.add_argument(
         "--lockstep",
         "--sim",
@@ -146,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r.label:<18}" + "".join(f"{st.get(k, float('nan')):17.3f}" for k in keys))
     if args.plot:
         title = f"{sc.name}: hand-guiding with and without compensation ({clock})"
-        path = plot_session(runs, out_dir(args, "demo") / f"demo_{sc.name}.png", kt_link, title)
+        png = args.plot_file or out_dir(args, "demo") / f"demo_{sc.name}.png"
+        path = plot_session(runs, png, kt_link, title)
         print(f"plot: {path.resolve()}")
     if not args.no_figures:
         print("\nacceptance figures (lock-step simulated time, true model):")

@@ -73,7 +73,10 @@ def run_arm_demo(args: argparse.Namespace) -> int:
         ratio = on[n] / off[n] if off[n] > 0 else float("nan")
         print(f"{n:>6} {off[n]:10.3f} {on[n]:10.3f} {ratio:8.3f}")
     if args.plot:
-        path = out_dir(args, "demo") / f"demo_{arm.name}_fig14.png"
+        path = (
+            getattr(args, "plot_file", None) or out_dir(args, "demo") / f"demo_{arm.name}_fig14.png"
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
         plot_fig14(runs, path, f"{arm.name}: joint 2 current in teaching (seed 000, Fig. 14)")
         print(f"plot: {path.resolve()}")
     if not args.no_figures:
