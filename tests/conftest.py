@@ -15,6 +15,13 @@ import firmware_py  # noqa: E402, F401  (one BLAS thread, set before numpy loads
 for _name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
     os.environ.pop(_name, None)
 
+# Inside the vcan guest, /tmp is the host's (hostfs), so /tmp/firmware-py-<uid>, the daemons'
+# control sockets, is shared by every guest running at once: a daemon in one guest replaced
+# another guest's socket and a test found it still there. /run is the guest's own tmpfs.
+if os.environ.get("WITH_VCAN_GUEST") and os.path.ismount("/run"):
+    os.makedirs("/run/firmware-py-tests", mode=0o700, exist_ok=True)
+    os.environ["XDG_RUNTIME_DIR"] = "/run/firmware-py-tests"
+
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
 # machine: the arm's three took 590-900 s each at load 13, a tenth of the suite's test time),
 # started first so that no worker is left running one of them alone at the end: longest-first
