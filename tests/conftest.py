@@ -19,7 +19,7 @@ for _name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
 # control sockets, is shared by every guest running at once: a daemon in one guest replaced
 # another guest's socket and a test found it still there. /run is the guest's own tmpfs.
 if os.environ.get("WITH_VCAN_GUEST") and os.path.ismount("/run"):
-    os.makedirs("/run/firmware-py-tests", mode=0o700, exist_ok=True)
+    os.makedirs("/run/firmware-py-tests/firmware-py", mode=0o700, exist_ok=True)
     os.environ["XDG_RUNTIME_DIR"] = "/run/firmware-py-tests"
 
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
