@@ -204,3 +204,32 @@ def test_a_loop_refilling_its_messages_sends_what_one_building_new_ones_sends() 
                 lp.bus.shutdown()
             for fd in feeders:
                 fd.bus.shutdown()
+
+
+def test_the_back_emf_check_judges_every_bridge_frame_while_the_joint_moves() -> None:
+    """The loop's stuck check skips its work while no joint is frozen, but the back-EMF check
+    before it must still take every Bridge frame: a joint dragged by a hand (its encoder never
+    frozen) with the motor's data configured has each Bridge frame judged in the cycle that
+    received it (``bridge_new`` cleared), and never trips."""
+    from firmware_py.emulator import HandScript, Push
+    from firmware_py.sim import LockStep
+    from firmware_py.sim.experiments import acceptance_setup, motor_data
+
+    sc, model = acceptance_setup()
+    cfg = make_config((1,), limits=JointLimits(velocity=8.0, current=5.0), motor=motor_data(sc))
+    ctl = CompensationController({1: model}, Mode.GRAVITY)
+    judged, moving_bridges = [0], [0]
+
+    def every_cycle(k: int, t: float, loop: ControlLoop, emu: object) -> None:
+        j = loop.table.joints[1]
+        if j.bridge_cycle == loop.cycle_index and j.frozen == 0:
+            moving_bridges[0] += 1  # a Bridge frame arrived this cycle, nothing frozen
+            assert not j.bridge_new, "the back-EMF check skipped a Bridge frame"
+            judged[0] += 1
+
+    with LockStep(sc.replace_joint(q_init_rad=1.0), ctl, config=cfg) as sim:
+        sim.run(0.3)
+        sim.emulator.set_hand(1, HandScript([Push(0.0, 1.0, 6.0)]))
+        sim.run(1.0, every_cycle)
+        assert sim.loop.phase.value == "running" and sim.loop.safety.latched is None
+    assert moving_bridges[0] >= 3 and judged[0] == moving_bridges[0]
