@@ -211,7 +211,9 @@ def test_user_messages_name_no_developer_paths_and_say_things_once(
     assert "--phase '*-ccw' \\\n      --phase '*-cw'" in helptext  # the continuation survives
     with pytest.raises(SystemExit):
         main(["run", "--help"])
-    assert "4 if it ended with the e-stop latched" in capsys.readouterr().out
+    helptext = " ".join(capsys.readouterr().out.split())
+    assert "4 ended with the e-stop latched" in helptext and "5 ended on a bus fault" in helptext
+    assert helptext.count("Exit status") == 1  # one list, not two that disagree
 
 
 @pytest.mark.slow

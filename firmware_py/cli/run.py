@@ -8,20 +8,23 @@ current down and disables the drives; SIGUSR1 prints the timing report. `firmwar
 switches the mode while it runs.
 
 Defaults come from the config (--config, default: the shipped teo_shoulder config); options
-given here override it; every limit the config leaves to its default is printed. Start-up
-refuses a model whose command leaves the current limit anywhere in the configured position
-range and velocity limit, prints the bus load the configuration implies and refuses one over
-100% of a configured bitrate. No current flows until every joint has answered; a joint silent
-for startup_timeout_s (1 s) is a fault. A bus fault (interface down, bus-off, error-passive,
-a full send buffer) latches like an e-stop: one line on stderr, and the daemon keeps sending
-disable and e-stop frames until the bus is back and the operator clears
-(`firmware-py estop --clear`, through this daemon's control socket; clear frames on the bus
-never release it).
+given here override it; the bus is the flags', then a --config's, then python-can's own
+configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.canrc), then the shipped config's;
+every limit the config leaves to its default is printed. Start-up refuses a model whose command
+leaves the current limit anywhere in the configured position range and velocity limit, prints
+the bus load the configuration implies and refuses one over 100% of a configured bitrate. No
+current flows until every joint has answered; a joint silent for startup_timeout_s (1 s) is a
+fault. A bus fault (interface down, bus-off, error-passive, a full send buffer) latches like an
+e-stop: one line on stderr, and the daemon keeps sending disable and e-stop frames until the
+bus is back and the operator clears (`firmware-py estop --clear`, through this daemon's control
+socket; clear frames on the bus never release it).
 
-Exit status: 0 ran and ramped down; 1 the bus could not be opened or the recording failed;
-2 bad arguments, config, model or control-socket directory; 4 ended with the e-stop latched
-(a trip, an e-stop heard, no joint answering); 5 ended on a bus fault. The control socket is
-removed on every exit but SIGKILL (the next daemon replaces a dead one's).
+Exit status: 0 ran and ramped down (SIGTERM, Ctrl-C, --duration); 1 the bus could not be
+opened or the recording failed; 2 bad arguments, config, model or control-socket directory;
+4 ended with the e-stop latched (a trip, an e-stop heard and not cleared, no joint answering):
+a supervisor restarting the daemon should treat 4 as "an operator must look"; 5 ended on a
+bus fault. The control socket is removed on every exit but SIGKILL (the next daemon replaces
+a dead one's).
 
 Examples:
   firmware-py run                                   # virtual bus, shipped config and model
@@ -31,11 +34,6 @@ Examples:
   firmware-py run --mode lfzg --xi 0.5 --rt --record session.log --duration 60
   firmware-py run --config jitri5 --mode zfzg   # a whole arm: g(q) from its URDF, payload,
                                                 # collision stop; `firmware-py payload 1.937`
-
-Exit status: 0 after a clean stop (SIGTERM, Ctrl-C, --duration); 1 if the bus cannot be
-opened; 2 for a bad option, config or model; 4 if it ended with the e-stop latched (a fault
-tripped it, or `firmware-py estop` was sent and not cleared) - a supervisor restarting the
-daemon should treat 4 as "an operator must look".
 """
 
 from __future__ import annotations
