@@ -105,7 +105,9 @@ def _cli(*args: str) -> list[str]:
 
 
 def _config(tmp: Path, nodes: tuple[int, ...], stale_cycles: int = STALE_CYCLES) -> Path:
-    joints = "\n".join(f"[[joints]]\nnode = {n}" for n in nodes)
+    # the teo_shoulder motor of emulator_proc.py: the back-EMF stuck-encoder check runs too
+    motor = "gear_ratio = 160.0\nresistance_ohm = 0.6\nkb_Vs_rad = 0.0706"
+    joints = "\n".join(f"[[joints]]\nnode = {n}\n{motor}" for n in nodes)
     model = Path(__file__).resolve().parents[2] / "firmware_py" / "configs"
     p = tmp / "robot.toml"
     p.write_text(
