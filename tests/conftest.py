@@ -4,10 +4,23 @@ from __future__ import annotations
 
 import os
 import socket
+from pathlib import Path
 
 import pytest
 
 import firmware_py  # noqa: E402, F401  (one BLAS thread, set before numpy loads: see its __init__)
+
+# python-can's own configuration names every command's default bus (CAN_INTERFACE, ...): a
+# developer's setting must not send the tests' commands (or their subprocesses) to that bus.
+for _name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+    os.environ.pop(_name, None)
+
+# Inside the vcan guest, /tmp is the host's (hostfs), so /tmp/firmware-py-<uid>, the daemons'
+# control sockets, is shared by every guest running at once: a daemon in one guest replaced
+# another guest's socket and a test found it still there. /run is the guest's own tmpfs.
+if os.environ.get("WITH_VCAN_GUEST") and os.path.ismount("/run"):
+    os.makedirs("/run/firmware-py-tests/firmware-py", mode=0o700, exist_ok=True)
+    os.environ["XDG_RUNTIME_DIR"] = "/run/firmware-py-tests"
 
 # The longest single tests, longest first (measured with --durations on the shared 2-vCPU
 # machine: the arm's three took 590-900 s each at load 13, a tenth of the suite's test time),
@@ -53,4 +66,7 @@ def vcan0() -> str:
             s.bind(("vcan0",))
     except OSError as e:
         pytest.skip(f"no SocketCAN vcan0 here ({e}); run through ../shared/tools/with-vcan")
+    flags = Path("/sys/class/net/vcan0/flags")
+    if flags.exists() and not int(flags.read_text(), 16) & 0x1:  # IFF_UP
+        pytest.fail("vcan0 is down: an earlier test set it down and did not bring it back up")
     return "vcan0"

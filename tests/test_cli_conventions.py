@@ -8,6 +8,7 @@ import argparse
 import io
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -170,6 +171,21 @@ def test_run_has_a_flag_for_every_limit_and_takes_units() -> None:
     assert cfg.limits(1).velocity != lim.velocity  # the shipped config itself is untouched
 
 
+def test_run_startup_timeout_flag_is_the_one_the_daemon_uses(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """--startup-timeout replaces the config's 1 s (no drive answers on this virtual channel),
+    and a setting given as a flag is no longer printed as a default."""
+    argv = ["run", "-c", "conv-startup", "--rate", "100", "--duration", "2"]
+    assert main(argv) == 4
+    out = capsys.readouterr().out
+    assert "within the start-up timeout 1 s" in out and "default: startup_timeout_s = 1.0" in out
+    assert main([*argv, "--startup-timeout", "50ms"]) == 4
+    out = capsys.readouterr().out
+    assert re.search(r"cycle \d+: E-STOP STARTUP_TIMEOUT: .* start-up timeout 0.05 s", out), out
+    assert "default: startup_timeout_s" not in out
+
+
 def test_bad_arguments_are_one_line_and_status_2(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as e:
         main(["run", "--velocity-limit", "fast"])
@@ -195,7 +211,9 @@ def test_user_messages_name_no_developer_paths_and_say_things_once(
     assert "--phase '*-ccw' \\\n      --phase '*-cw'" in helptext  # the continuation survives
     with pytest.raises(SystemExit):
         main(["run", "--help"])
-    assert "4 if it ended with the e-stop latched" in capsys.readouterr().out
+    helptext = " ".join(capsys.readouterr().out.split())
+    assert "4 ended with the e-stop latched" in helptext and "5 ended on a bus fault" in helptext
+    assert helptext.count("Exit status") == 1  # one list, not two that disagree
 
 
 @pytest.mark.slow
@@ -271,8 +289,8 @@ def test_every_interface_help_says_its_default_and_the_other_one(
     for tool, argv in ((fw_dump, []), (fw_monitor, []), (fw_busload, ["measure"])):
         with pytest.raises(SystemExit):
             tool.main([*argv, "--help"])
-        text = " ".join(capsys.readouterr().out.split())
-        assert "(default socketcan:" in text, (tool.__name__, text)
+        text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse's wraps
+        assert "python-can's; else default socketcan:" in text, (tool.__name__, text)
         assert "firmware-py's own commands default to virtual" in text, tool.__name__
 
 
@@ -299,14 +317,40 @@ def test_plot_is_a_switch_and_out_says_dir_or_file_on_every_command() -> None:
     assert {"identify", "demo", "compare", "diagnose"} <= set(plots)
     assert all(m in ("DIR", "FILE") for m in outs.values()), outs
     assert outs["fit"] == "FILE" and outs["identify"] == "DIR"
-    # the old form, a path after --plot, says where the PNG goes now: one line, status 2
+    # a path after --plot, where it never was one (identify), says where the PNGs go: one
+    # line, status 2 (demo and compare once took it: test_compare_plot_path_is_deprecated)
     r = subprocess.run(
-        [sys.executable, "-m", "firmware_py", "demo", "--plot", "demo.png"],
+        [sys.executable, "-m", "firmware_py", "identify", "speed-sweep", "--plot", "x.png"],
         capture_output=True,
         text=True,
     )
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert "--plot takes no path (demo.png): the PNG goes into --out DIR" in r.stderr
+    assert "--plot takes no path (x.png): the PNG goes into --out DIR" in r.stderr
+
+
+def test_compare_plot_path_is_deprecated_and_still_writes_that_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The old documented form of demo and compare, ``--plot FILE``, keeps working: the file
+    asked for, a deprecation line on stderr, and no runs/ directory."""
+    data = str(Path(__file__).parent / "data" / "staubli_tx40" / "tx40_axis1.csv")
+    monkeypatch.chdir(tmp_path)
+    model = tmp_path / "m.toml"
+    assert main(["fit", data, "--terms", "offset,coulomb,viscous", "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["compare", data, "--model", str(model), "--plot", "old/ladder-old.png"]) == 0
+    err = capsys.readouterr().err
+    assert "--plot old/ladder-old.png is deprecated" in err and "--out DIR" in err, err
+    assert (tmp_path / "old" / "ladder-old.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "runs").exists()
+    from firmware_py.cli import demo
+    from firmware_py.cli.conventions import CommandParser
+
+    p = CommandParser(prog="firmware-py demo")
+    demo.add_arguments(p)
+    a = p.parse_args(["--no-plot", "--plot", "d.png"])  # the old form turns the plot on
+    assert a.plot is True and a.plot_file == Path("d.png")
+    assert p.parse_args([]).plot_file is None
 
 
 def test_compare_writes_its_plot_into_runs_unless_told(

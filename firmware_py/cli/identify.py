@@ -8,9 +8,10 @@ Procedures (seed 000 = JITRI5 link, seed 001 = TEO shoulder):
   torque-steps  14 constant currents −1…+1 A: steady velocity (or the velocity reached before the
                 joint limit), eq. 20 per direction, eq. 22 + τ_fg of eq. 23  (seed 001)
   excite        a band-limited multi-sine over the range: general-purpose data for fit/diagnose
-  arm-gravity   (an arm) excite on every gravity-loaded joint in turn, the others held, at each
-                --hold pose; fit the gravity base parameters from all joints' data; write the
-                identified URDF (docs/arm-identification.md). With --data CSV...: fit only.
+  arm-gravity   (an arm) excite (or --with PROC...) on every gravity-loaded joint in turn, the
+                others held, at each --hold pose; fit the gravity base parameters from all
+                joints' data; write the identified URDF (docs/arm-identification.md). With
+                --data CSV... (runs of any procedure): fit only.
 
 On an arm (--arm, and --config naming its [arm]): the procedure runs on --joint while every
 other joint is held at the --hold pose (PI loops + the arm model's gravity fed forward); the CSV
@@ -38,6 +39,7 @@ Examples:
   firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --seconds 10 --out runs/g
   firmware-py identify excite --arm jitri5 --config jitri5 -i socketcan -c can0 --joint 2
   firmware-py identify arm-gravity --config jitri5 --data runs/g/excite-*.csv --out runs/g2
+  firmware-py identify arm-gravity --sim --arm jitri5 --config jitri5 --with oscillate
   firmware-py identify arm-gravity --config jitri5 --data runs/p/excite-*.csv --fit-payload
 """
 
@@ -54,6 +56,7 @@ from firmware_py.cli.conventions import (
     add_json_argument,
     add_out_argument,
     add_plot_argument,
+    fill_from_python_can,
     out_dir,
     progress_enabled,
     quantity,
@@ -102,6 +105,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="held pose(s) [°], n angles each (arm-gravity: several poses; default two)",
     )
     arm.add_argument("--data", nargs="+", type=Path, metavar="CSV", help="arm-gravity: fit these")
+    arm.add_argument(
+        "--with",
+        dest="with_procedures",
+        nargs="+",
+        choices=PROCEDURES,
+        metavar="PROC",
+        help="arm-gravity: the procedure(s) each joint runs for the fit (excite)",
+    )
     arm.add_argument("--urdf-out", type=Path, help="arm-gravity: the identified URDF's path")
     arm.add_argument(
         "--fit-payload",
@@ -110,7 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     src.add_argument("--effect", action="append", default=[], metavar="NAME=on|off")
     src.add_argument("--set", action="append", default=[], metavar="EFFECT.PARAM=VALUE")
-    add_bus_arguments(src, what="of a live bus")
+    add_bus_arguments(src, what="of a live bus", config_first=True)
     src.add_argument("--config", help="robot config TOML for a live bus (limits, rate)")
     p.add_argument(
         "--rate", type=quantity("frequency"), default=None, help="loop rate [Hz] (1000; config)"
@@ -263,8 +274,14 @@ def run(args: argparse.Namespace) -> int:
             return 2
         args.interface = args.interface or live.interface
         args.channel = args.channel or live.channel
+    if not args.sim:
+        fill_from_python_can(args)  # after --config: the robot's file names its own bus
     if not args.sim and not (args.interface and args.channel):
-        print("firmware-py identify: give --sim, or --interface and --channel", file=sys.stderr)
+        print(
+            "firmware-py identify: give --sim, or --interface and --channel (or set python-can's"
+            " CAN_INTERFACE and CAN_CHANNEL)",
+            file=sys.stderr,
+        )
         return 2
     try:
         sc = None

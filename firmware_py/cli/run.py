@@ -8,32 +8,32 @@ current down and disables the drives; SIGUSR1 prints the timing report. `firmwar
 switches the mode while it runs.
 
 Defaults come from the config (--config, default: the shipped teo_shoulder config); options
-given here override it; every limit the config leaves to its default is printed. Start-up
-refuses a model whose command leaves the current limit anywhere in the configured position
-range and velocity limit, prints the bus load the configuration implies and refuses one over
-100% of a configured bitrate. No current flows until every joint has answered; a joint silent
-for startup_timeout_s (1 s) is a fault. A bus fault (interface down, bus-off, error-passive,
-a full send buffer) latches like an e-stop: one line on stderr, and the daemon keeps sending
-disable and e-stop frames until the bus is back and the operator clears
-(`firmware-py estop --clear`, through this daemon's control socket; clear frames on the bus
-never release it).
+given here override it; the bus is the flags', then a --config's, then python-can's own
+configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.canrc), then the shipped config's;
+every limit the config leaves to its default is printed. Start-up refuses a model whose command
+leaves the current limit anywhere in the configured position range and velocity limit, prints
+the bus load the configuration implies and refuses one over 100% of a configured bitrate. No
+current flows until every joint has answered; a joint silent for startup_timeout_s (1 s) is a
+fault. A bus fault (interface down, bus-off, error-passive, a full send buffer) latches like an
+e-stop: one line on stderr, and the daemon keeps sending disable and e-stop frames until the
+bus is back and the operator clears (`firmware-py estop --clear`, through this daemon's control
+socket; clear frames on the bus never release it).
 
-Exit status: 0 ran and ramped down; 1 the bus could not be opened or the recording failed;
-2 bad arguments, config, model or control-socket directory; 4 ended with the e-stop latched
-(a trip, an e-stop heard, no joint answering); 5 ended on a bus fault. The control socket is
-removed on every exit but SIGKILL (the next daemon replaces a dead one's).
+Exit status: 0 ran and ramped down (SIGTERM, Ctrl-C, --duration); 1 the bus could not be
+opened or the recording failed; 2 bad arguments, config, model or control-socket directory;
+4 ended with the e-stop latched (a trip, an e-stop heard and not cleared, no joint answering):
+a supervisor restarting the daemon should treat 4 as "an operator must look"; 5 ended on a
+bus fault. The control socket is removed on every exit but SIGKILL (the next daemon replaces
+a dead one's).
 
 Examples:
   firmware-py run                                   # virtual bus, shipped config and model
+  CAN_INTERFACE=socketcan CAN_CHANNEL=can0 firmware-py run   # python-can's configuration
+                                                # (also ~/.canrc [default]) names the bus
   firmware-py run --interface socketcan --channel can0 --config robot.toml --model model.toml
   firmware-py run --mode lfzg --xi 0.5 --rt --record session.log --duration 60
   firmware-py run --config jitri5 --mode zfzg   # a whole arm: g(q) from its URDF, payload,
                                                 # collision stop; `firmware-py payload 1.937`
-
-Exit status: 0 after a clean stop (SIGTERM, Ctrl-C, --duration); 1 if the bus cannot be
-opened; 2 for a bad option, config or model; 4 if it ended with the e-stop latched (a fault
-tripped it, or `firmware-py estop` was sent and not cleared) - a supervisor restarting the
-daemon should treat 4 as "an operator must look".
 """
 
 from __future__ import annotations
@@ -43,7 +43,13 @@ import sys
 import time
 from pathlib import Path
 
-from firmware_py.cli.conventions import DEFAULT_INTERFACE, interface_help, quantity
+from firmware_py.cli.conventions import (
+    DEFAULT_INTERFACE,
+    channel_help,
+    interface_help,
+    python_can_config,
+    quantity,
+)
 from firmware_py.control import (
     CompensationController,
     ConfigError,
@@ -66,14 +72,25 @@ DEFAULT_CONFIG = "teo_shoulder"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="robot config TOML (teo_shoulder)")
+    p.add_argument(
+        "--config",
+        help="robot config TOML; its bus comes before python-can's (default: the shipped "
+        f"{DEFAULT_CONFIG}, whose bus python-can's configuration replaces)",
+    )
     p.add_argument(
         "-i",
         "--interface",
-        help=interface_help(DEFAULT_INTERFACE).replace("(default", "(the config's; else", 1),
+        help=interface_help(DEFAULT_INTERFACE).replace(" (", " (--config's, then ", 1),
     )
-    p.add_argument("-c", "--channel", help="bus channel, e.g. can0 (config)")
-    p.add_argument("-b", "--bitrate", type=int, help="bus bitrate for the load check (config)")
+    p.add_argument(
+        "-c", "--channel", help=channel_help("firmware_py").replace(" (", " (--config's, then ", 1)
+    )
+    p.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        help="bus bitrate for the load check (--config's, then CAN_BITRATE or ~/.canrc)",
+    )
     p.add_argument("--model", type=Path, help="model file from `firmware-py fit` (config)")
     p.add_argument(
         "--rate", type=quantity("frequency"), dest="rate_hz", help="loop rate [Hz] (config: 1000)"
@@ -111,6 +128,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="joint range [°, or 1.2rad] (config)",
     )
     lim.add_argument("--ramp-down", type=quantity("time"), help="SIGTERM ramp [s] (config: 0.2)")
+    lim.add_argument(
+        "--startup-timeout",
+        type=quantity("time"),
+        help="a joint silent this long at start is a fault [s, or 500ms] (config: 1)",
+    )
 
 
 def arm_controller(cfg: RobotConfig, models: dict[int, JointModel]) -> ArmController:
@@ -150,13 +172,16 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(text, flush=True)
 
+    # flags, then a config given with --config, then python-can's own configuration, then the
+    # shipped config's bus (python-can's CLI reads the same CAN_INTERFACE/CAN_CHANNEL/~/.canrc)
+    pc = python_can_config() if args.config is None else {}
     try:
         cfg = (
-            load_config(args.config)
+            load_config(args.config or DEFAULT_CONFIG)
             .with_overrides(
-                interface=args.interface,
-                channel=args.channel,
-                bitrate=args.bitrate,
+                interface=args.interface or pc.get("interface"),
+                channel=args.channel or pc.get("channel"),
+                bitrate=args.bitrate or pc.get("bitrate"),
                 rate_hz=args.rate_hz,
                 mode=args.mode,
                 xi=args.xi,
@@ -164,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
                 stale_cycles=args.stale_cycles,
                 feedback_hz=args.feedback_hz,
                 ramp_down_s=args.ramp_down,
+                startup_timeout_s=args.startup_timeout,
             )
             .with_limits(
                 velocity=args.velocity_limit,

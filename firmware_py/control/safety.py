@@ -8,6 +8,7 @@ wall time a trip happens but never how many cycles it takes.
 from __future__ import annotations
 
 import math
+import sys
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -40,9 +41,11 @@ STUCK_S = 0.02
 # position (the encoder says q̇ = 0), a back-EMF beyond the band says the motor turns. The band:
 # EMF_V0 (the drive's voltage error: dead time, sampling, L·di/dt), EMF_R_TOL of R·i (the
 # winding resistance's tolerance; EMF_R_TOL_NO_T when no temperature is reported, as in the
-# packed layouts) and R × STUCK_MARGIN × the current limit (Hall offset and gain). R follows
-# the reported winding temperature with copper's coefficient. EMF_PERIODS in a row trip.
+# packed layouts; it covers the Hall gain error too) and R × EMF_HALL_SHARE × the current
+# limit (the Hall offset: 2 % of full scale is a common sensor's worst case). R follows the
+# reported winding temperature with copper's coefficient. EMF_PERIODS in a row trip.
 EMF_V0 = 0.5
+EMF_HALL_SHARE = 0.02
 EMF_R_TOL = 0.15
 EMF_R_TOL_NO_T = 0.4
 EMF_PERIODS = 2
@@ -70,17 +73,41 @@ class Safety:
     nonfinite: Counter[int] = field(default_factory=Counter)
     stuck: Counter[int] = field(default_factory=Counter)  # node -> cycles frozen, current off
     emf: Counter[int] = field(default_factory=Counter)  # node -> Bridge periods still, EMF off
+    emf_still: Counter[int] = field(default_factory=Counter)  # node -> still periods judged
+    emf_worst: dict[int, float] = field(default_factory=dict)  # node -> max |EMF| / band, still
 
     def __post_init__(self) -> None:
         self.limits: dict[int, JointLimits] = {j.node: j.limits for j in self.config.joints}
         self.stale_cycles = self.config.stale_cycles
         self._dt = 1.0 / self.config.rate_hz
         self.prev: dict[int, float] = dict.fromkeys(self.limits, 0.0)
-        # per joint for the feedback checks: (node, limits, the position-jump threshold)
+        # per joint for the feedback checks: (node, limits, the position-jump threshold, and
+        # the common case's bounds as plain floats: accel, -velocity, velocity, q_min, q_max)
         self._plan = [
-            (n, lim, JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S)
+            (
+                n,
+                lim,
+                JUMP_FACTOR * lim.velocity + JUMP_MARGIN_RAD_S,
+                lim.accel,
+                -lim.velocity,
+                lim.velocity,
+                lim.q_min,
+                lim.q_max,
+            )
             for n, lim in self.limits.items()
         ]
+        # per joint, where a command is a fault (check_commands); an infinite current limit
+        # as the largest float, so that ±inf still fail the one comparison there
+        self._fault_at = {
+            n: min(COMMAND_FAULT_FACTOR * lim.current, sys.float_info.max)
+            for n, lim in self.limits.items()
+        }
+        # per joint for limit_into: (the clamp, the slew step per cycle as ``limit`` computes
+        # it, the clamp as a finite float for the common case's one comparison)
+        self._limit_plan = {
+            n: (lim.current, lim.slew_A_per_s * self._dt, min(lim.current, sys.float_info.max))
+            for n, lim in self.limits.items()
+        }
         self.startup_cycles = max(1, round(self.config.startup_timeout_s * self.config.rate_hz))
         self.waiting_since = 0  # the cycle of the start-up or of the last clear
         self.stuck_cycles = max(1, round(STUCK_S * self.config.rate_hz))
@@ -130,7 +157,7 @@ class Safety:
         ``running``: the drives were enabled, so a drive that went passive is a fault."""
         before = self.latched
         armed, stale = self.armed, self.stale_cycles
-        for node, lim, jump in self._plan:
+        for node, lim, jump, accel, v_lo, v_hi, q_lo, q_hi in self._plan:
             j = fb[node]
             q_rate, qd_rate = j.q_rate, j.qd_rate
             j.q_rate = j.qd_rate = 0.0
@@ -142,9 +169,9 @@ class Safety:
                 continue
             if fresh and (
                 q_rate <= jump
-                and qd_rate <= lim.accel
-                and -lim.velocity <= j.qd <= lim.velocity
-                and lim.q_min <= j.q <= lim.q_max
+                and qd_rate <= accel
+                and v_lo <= j.qd <= v_hi
+                and q_lo <= j.q <= q_hi
                 and (not running or j.drive_state not in PASSIVE)
             ):
                 continue  # the common case: nothing to say (each test below again, in order)
@@ -266,7 +293,7 @@ class Safety:
         known = math.isfinite(temp)
         r = r0 * (1.0 + COPPER_ALPHA_PER_K * (temp - t_ref)) if known else r0
         tol = EMF_R_TOL if known else EMF_R_TOL_NO_T
-        return r, EMF_V0 + tol * r * abs(current) + r * STUCK_MARGIN * i_lim
+        return r, EMF_V0 + tol * r * abs(current) + r * EMF_HALL_SHARE * i_lim
 
     def check_emf(self, cycle: int, fb: Mapping[int, JointFeedback]) -> Trip | None:
         """Each cycle while running: for every new Bridge frame of a joint with motor data,
@@ -283,6 +310,10 @@ class Safety:
             r, band = self.emf_band(node, j.bridge_current, j.temp)
             emf = j.bridge_voltage - r * j.bridge_current
             self.emf_last[node] = (emf, band, r)
+            if j.bridge_still:
+                self.emf_still[node] += 1
+                if abs(emf) / band > self.emf_worst.get(node, 0.0):
+                    self.emf_worst[node] = abs(emf) / band
             if not (j.bridge_still and abs(emf) > band):  # (NaN: no evidence)
                 self.emf[node] = 0
                 continue
@@ -304,14 +335,14 @@ class Safety:
         """True when a command is non-finite or beyond COMMAND_FAULT_FACTOR × the current
         limit; the latch closes with COMMAND_INVALID (the caller sends disable, not 0 A)."""
         bad = False
+        fault_at = self._fault_at
         for node, i in cmds.items():
-            lim = self.limits.get(node)
-            if lim is None:
+            top = fault_at.get(node)
+            # within ±top is finite and not beyond (NaN fails it; top is finite: see _fault_at)
+            if top is None or -top <= i <= top:
                 continue
-            finite = math.isfinite(i)
-            if finite and abs(i) <= COMMAND_FAULT_FACTOR * lim.current:
-                continue
-            if not finite:
+            lim = self.limits[node]
+            if not math.isfinite(i):
                 self.nonfinite[node] += 1
             bad = True
             self.trip(
@@ -357,23 +388,24 @@ class Safety:
     ) -> None:
         """``out[n] = also[n] = limit(n, scale * cmds.get(n, 0.0))`` for every node, in one
         loop (the packed layouts' cycle; a test checks it against ``limit`` node by node)."""
-        get, prev, lims, isfinite = cmds.get, self.prev, self.limits, math.isfinite
-        dt = self._dt
+        get, prev, plan, isfinite = cmds.get, self.prev, self._limit_plan, math.isfinite
         for node in nodes:
-            lim = lims[node]
+            top, step, inside = plan[node]
             current = scale * get(node, 0.0)
+            p = prev[node]
+            # the common case: within the clamp (so finite: ``inside`` is) and the slew step
+            if -inside <= current <= inside and p - step <= current <= p + step:
+                prev[node] = out[node] = also[node] = current
+                continue
             if not isfinite(current):
                 self.nonfinite[node] += 1
                 current = 0.0
-            top = lim.current
             if current > top:
                 current = top
                 self.clamped[node] += 1
             elif current < -top:
                 current = -top
                 self.clamped[node] += 1
-            p = prev[node]
-            step = lim.slew_A_per_s * dt
             if current > p + step:
                 current = p + step
                 self.slewed[node] += 1
