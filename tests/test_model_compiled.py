@@ -25,6 +25,7 @@ OPTIONS: dict[str, list[dict]] = {
         {"axis": "q", "breakpoints": (-1.0, 0.0, 1.0), "table_group": "gravity"},
     ],
     "cogging": [{"harmonics": 2}],
+    "against_gravity": [{"position": True}, {"position": False}],
 }
 KINDS = sorted(TERM_TYPES)
 finite = st.floats(-5.0, 5.0, allow_nan=False)
