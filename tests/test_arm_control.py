@@ -4,6 +4,7 @@ seed 000's collision stop, against the emulated JITRI5-like arm in lock-step sim
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -81,11 +82,14 @@ def test_the_shipped_arm_config_loads_and_bad_arm_tables_are_refused() -> None:
     assert [j.kt_link for j in cfg.joints] == pytest.approx([11.0] * 3 + [5.0] * 3)
     base = {"joints": [{"node": 1, "kt_Nm_A": 0.1, "gear_ratio": 100}], "arm": {"urdf": "x"}}
     assert config_from_dict(base).arm is not None
+    told = {**base, "arm": {"urdf": "x", "collision": {"compliant_gears": True}}}
+    assert config_from_dict(told).arm.collision.compliant_gears  # type: ignore[union-attr]
     for bad in (
         {"joints": [{"node": 1}], "arm": {"urdf": "x"}},  # no Kt, N
         {**base, "arm": {"urdf": "x", "dynamics": "fast"}},
         {**base, "arm": {"urdf": "x", "payload_kg": -1.0}},
         {**base, "arm": {"urdf": "x", "collision": {"n_sigma": 3.0}}},
+        {**base, "arm": {"urdf": "x", "collision": {"compliant_gears": 1.0}}},
         {**base, "arm": {}},
     ):
         with pytest.raises(ConfigError):
@@ -119,6 +123,75 @@ def test_no_false_alarms_over_ten_minutes_of_hand_guiding() -> None:
     q = out["run"].q()
     assert (np.ptp(q, axis=0) > 1.0).all()
     assert out["peak_hand_Nm"][2] > 1.0
+
+
+def _compliant() -> A.ArmScenario:
+    """The arm with every gear compliant at the single-joint defaults (k = 4e4 N·m/rad,
+    0.3 mrad backlash): what a harmonic-drive arm has."""
+    return A.arm_scenario().with_effects(gear_compliance=True)
+
+
+@pytest.mark.slow
+def test_compliant_gears_no_false_alarms_over_ten_minutes_of_hand_guiding() -> None:
+    """The monitor told the gears are compliant: their wind-up and flank changes are no
+    collisions. (Told nothing, the same arm gave 23 false alarms in 60 s; the control below.)"""
+    arm = _compliant()
+    out = A.guiding(600.0, arm)
+    assert out["run"].controller.monitor.config.compliant_gears
+    assert out["false_alarms"] == 0, out["events"][:3]
+    q = out["run"].q()
+    assert (np.ptp(q, axis=0) > 1.0).all()
+    assert out["peak_hand_Nm"][2] > 1.0
+
+
+@pytest.mark.slow
+def test_compliant_gears_unannounced_are_false_alarms() -> None:
+    """Negative control: the rigid-gear monitor on the compliant arm calls the gear's lost
+    motion collisions within 20 s of guiding."""
+    out = A.guiding(20.0, _compliant(), CollisionConfig(compliant_gears=False))
+    assert out["false_alarms"] > 0
+
+
+@pytest.mark.slow
+def test_compliant_gears_wall_contact_is_still_stopped() -> None:
+    """A rigid wall met through compliant gears: the motor side feels the contact once the
+    gear winds up, so the budget is the rigid arm's 2 cycles plus a quarter period of joint
+    1's gear mode at the pose (two-mass: ω² = k·(1/M₁₁ + 1/N²Jm))."""
+    arm = _compliant()
+    out = A.collision(arm)
+    ev = out["event"]
+    assert ev is not None and ev.node == 1 and ev.channel == "impact"
+    assert out["mode"] == "gravity"
+    q0 = np.array([0.0, 1.2, 0.4, 0.3, 0.0, 0.0])
+    m11 = float(out["run"].controller.dyn.mass_diagonal(q0)[0])
+    j = arm.joints[0].joint
+    k = arm.joints[0].effects["gear_compliance"]["stiffness_Nm_rad"]
+    w = math.sqrt(k * (1.0 / m11 + 1.0 / (j.gear_ratio**2 * j.rotor_inertia_kgm2)))
+    budget = 2 + math.ceil(math.pi / (2.0 * w) * 1000.0)
+    assert out["detect_cycles"] <= budget, (out["detect_cycles"], budget)
+    res = out["run"].result
+    i = int(np.searchsorted(res.t, ev.t + 0.5))
+    assert abs(res.joint(1).qd[i]) < 0.01
+    assert abs(res.joint(1).qd[int(np.searchsorted(res.t, ev.t)) - 5]) > 0.2
+
+
+def test_compliant_gear_allowance_is_the_rotor_alone_amplification() -> None:
+    """|M̄|·B⁻¹ as currents; rigid gears (the default) leave the thresholds alone."""
+    arm = _compliant()
+    ctl = A.arm_controller(arm, Mode.ZFZG)
+    assert ctl.monitor is not None and ctl.monitor.config.compliant_gears
+    q = np.array([0.0, 1.2, 0.4, 0.3, 0.0, 0.0])
+    m = ctl.dyn.mass_matrix(q)
+    ctl.monitor.amplification(m, ctl.rotor, ctl.ktn)
+    amp = ctl.monitor.amplify
+    assert amp is not None
+    b = ctl.rotor
+    assert amp[0, 0] == pytest.approx((m[0, 0] + b[0]) / b[0])
+    assert amp[2, 1] == pytest.approx(abs(m[2, 1]) / b[1] * ctl.ktn[1] / ctl.ktn[2])
+    assert (np.diag(amp) > 1.0).all()
+    rigid = A.arm_controller(A.arm_scenario(), Mode.ZFZG)
+    assert rigid.monitor is not None and not rigid.monitor.config.compliant_gears
+    assert rigid.monitor.amplify is None
 
 
 @pytest.mark.slow

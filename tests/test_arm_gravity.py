@@ -47,6 +47,27 @@ def test_shipped_arms_match_pinocchio_over_random_poses(robot: str) -> None:
 
 
 @pytest.mark.parametrize("robot", ["jitri5", "ur5"])
+def test_mass_matrix_is_pinocchios_whole_and_symmetric(robot: str) -> None:
+    """The collision monitor's compliant-gear allowance needs all of M(q), not its diagonal."""
+    own = ChainDynamics(load_chain(robot))
+    ref = PinocchioDynamics(robot)
+    own.set_payload(1.937, (0.0, 0.0, 0.03))
+    ref.set_payload(1.937, (0.0, 0.0, 0.03))
+    model, data = ref.model, ref.data
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        m_ref = pin.crba(model, data, pin_configuration(model, q))
+        m_ref = np.triu(m_ref) + np.triu(m_ref, 1).T
+        for dyn in (own, ref):
+            m = dyn.mass_matrix(q)
+            assert np.abs(m - m.T).max() < TOL
+            assert np.abs(m - m_ref).max() < TOL
+            assert np.abs(np.diag(m) - dyn.mass_diagonal(q)).max() < TOL
+        assert np.abs(m_ref - np.diag(np.diag(m_ref))).max() > 0.01  # coupled, not diagonal
+
+
+@pytest.mark.parametrize("robot", ["jitri5", "ur5"])
 def test_payload_changes_at_run_time_as_pinocchio_says(robot: str) -> None:
     own = ChainDynamics(load_chain(robot))
     ref = PinocchioDynamics(robot)

@@ -16,7 +16,20 @@ guiding hand, which changes its push over tenths of a second, hardly reaches) ca
 collision; the load channel (the ``slow_s`` average) catches a sustained unexplained load such
 as an unannounced payload. Each threshold is ``n_sigma × noise`` plus ``speed_A_per_rad_s × |q̇|``
 (friction and velocity errors grow with speed); the slow one also allows ``guide_A`` for the
-hand that guides the arm. When a channel passes its threshold the controller switches to
+hand that guides the arm.
+
+The encoders sit on the motors. Through a compliant gear (``compliant_gears``; every harmonic
+drive winds up and has some lost motion), a motor-side torque the model gets wrong — the
+friction and velocity errors the speed term allows for, a friction step as the motor reverses,
+the gear's flank change — first accelerates the rotor alone (N²Jm), for the part of a gear
+period before the spring passes it on; the residual's M̄(q)·q̈_motor (M̄ = M + N²Jm) reads
+that as the whole arm moving, M̄·(N²Jm)⁻¹ times too large, and couples it into the other
+joints through M's off-diagonal terms. So on compliant gears the impact channel's model-error
+allowance is |M̄(q)|·(N²Jm)⁻¹ (element-wise absolute, refreshed with the noise floor) applied
+to the rigid one (as torques). The noise floor (the encoders' q̈ noise, already scaled by
+M̄_kk) and the load channel (0.3 s, far below the gear's mode) stay as they are.
+
+When a channel passes its threshold the controller switches to
 ``gravity`` mode in that same cycle and, for ``stop_s``, adds a damping current
 −(M(q)_kk + N²Jm)/``stop_tau_s``·q̇_k that takes the motion (and any rebound) out; then the arm
 is compliant to the contact. It reports the joint, the residual and the ``collision`` reason.
@@ -59,6 +72,7 @@ class CollisionConfig:
     stop_tau_s: float = 0.05  # ... with a damping current of time constant M(q)_kk / D_k
     settle_s: float = 0.5  # after the drives enable (brake released, currents slewed in);
     # the noise floor is measured over its second half, the arm at rest
+    compliant_gears: bool = False  # harmonic drives with wind-up and lost motion (see below)
 
     def per_joint(self, values: tuple[float, ...], n: int) -> np.ndarray:
         if len(values) == 1:
@@ -115,6 +129,7 @@ class CollisionMonitor:
         self.last = np.zeros(n)
         self.primed = 0
         self.latched = False  # reported; re-armed once every residual is under half threshold
+        self.amplify: np.ndarray | None = None  # compliant gears: |M̄|·B⁻¹ in A per A
         self.events: list[CollisionEvent] = []
 
     def learn(self, r: np.ndarray) -> None:
@@ -145,6 +160,12 @@ class CollisionMonitor:
         """The noise floor at the present pose."""
         self.noise = np.maximum(self.noise_floor, self.qdd_noise * inertia_per_A)
 
+    def amplification(self, mass: np.ndarray, rotor: np.ndarray, ktn: np.ndarray) -> None:
+        """Compliant gears at the present pose: |M(q) + B|·B⁻¹ (B = N²Jm), as currents
+        (A of allowance on joint k per A on joint j)."""
+        mbar = np.abs(mass + np.diag(rotor))
+        self.amplify = mbar / rotor[None, :] * (ktn[None, :] / ktn[:, None])
+
     def reset(self) -> None:
         """Start the filters afresh (a new payload, drives re-enabled)."""
         self.r_fast[:] = 0.0
@@ -169,7 +190,9 @@ class CollisionMonitor:
         speed = c.speed_A_per_rad_s * aqd + coulomb_A * np.clip(
             1.0 - aqd / c.stick_band_rad_s, 0, 1
         )
-        th_fast = c.n_sigma_fast * self.noise + speed
+        # through compliant gears the model's motor-side errors reach the residual amplified
+        fast_speed = speed if self.amplify is None else self.amplify @ speed
+        th_fast = c.n_sigma_fast * self.noise + fast_speed
         th_slow = c.n_sigma_slow * self.noise + speed + self.guide
         fast = self.r_fast - self.r_base
         # the slow average needs its time constant before it means anything
@@ -234,6 +257,8 @@ class ArmController:
         self.rotor = np.asarray(rotor_link, float)
         if self.ktn.shape != (n,) or self.rotor.shape != (n,) or not (self.ktn > 0).all():
             raise ValueError("kt_link and rotor_link need one positive value per joint")
+        if collision is not None and collision.compliant_gears and not (self.rotor > 0).all():
+            raise ValueError("collision: compliant_gears needs every joint's N²·Jm (rotor_link)")
         fr = {node: friction_only(models[node]) for node in self.nodes}
         self.friction = CompensationController(fr, mode, xi, shaping=shaping, rate_hz=rate_hz)
         self.friction_full = CompensationController(fr, Mode.ZFZG, shaping=shaping, rate_hz=rate_hz)
@@ -343,6 +368,8 @@ class ArmController:
                 mon.learned(inertia)
                 self._learning = False
             mon.scale_noise(inertia)
+            if mon.config.compliant_gears:
+                mon.amplification(self.dyn.mass_matrix(q), self.rotor, self.ktn)
         ev = mon.update(t, self._cycle, r, qd, self._coulomb_A)
         if ev is not None:
             self.set_mode(Mode.GRAVITY)

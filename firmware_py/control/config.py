@@ -485,9 +485,9 @@ def _arm(where: str, d: Any, base: Path | None) -> ArmConfig:
         raise ConfigError(f"{w}: collision: unknown keys {bad}; known: {sorted(fields)}")
     ck: dict[str, Any] = {}
     for k, v in c.items():
-        if k == "enabled":
+        if k in ("enabled", "compliant_gears"):
             if not isinstance(v, bool):
-                raise ConfigError(f"{w}: collision.enabled must be true or false")
+                raise ConfigError(f"{w}: collision.{k} must be true or false")
             ck[k] = v
         elif k in ("noise_A", "guide_A"):
             vals = v if isinstance(v, list) else [v]

@@ -34,6 +34,8 @@ class ArmDynamics(Protocol):
 
     def mass_diagonal(self, q: Sequence[float]) -> np.ndarray: ...
 
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray: ...
+
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b for 3-vectors (numpy's cross is general and ~10x slower on 3 elements)."""
@@ -125,6 +127,12 @@ class ChainDynamics:
             out[k] = self.rnea(q, z, e)[k] - g[k]
         return out
 
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        """M(q), column by column from rnea with unit accelerations."""
+        z = [0.0] * self.n
+        g = self.rnea(q, z, z)
+        return np.stack([self.rnea(q, z, np.eye(self.n)[k]) - g for k in range(self.n)], axis=1)
+
 
 class PinocchioDynamics:
     """The same interface through Pinocchio's C++ (``pin``): computeGeneralizedGravity and rnea.
@@ -177,6 +185,11 @@ class PinocchioDynamics:
 
     def mass_diagonal(self, q: Sequence[float]) -> np.ndarray:
         return np.diag(self._pin.crba(self.model, self.data, self._config(q))).copy()
+
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        """M(q) (crba fills its upper triangle)."""
+        m = np.triu(self._pin.crba(self.model, self.data, self._config(q)))
+        return m + np.triu(m, 1).T
 
     def _config(self, q: Sequence[float]) -> np.ndarray:
         qa = np.asarray(q, float)

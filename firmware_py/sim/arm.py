@@ -73,10 +73,19 @@ def arm_controller(
         [j.joint.gear_ratio**2 * j.joint.rotor_inertia_kgm2 for j in arm.joints],
         mode,
         rate_hz=rate_hz,
-        collision=collision or CollisionConfig(),
+        collision=collision or with_gears(arm, CollisionConfig()),
         payload_kg=payload_kg,
         payload_com_m=arm.payload_com_m,
     )
+
+
+def with_gears(arm: ArmScenario, collision: CollisionConfig) -> CollisionConfig:
+    """The monitor told that the gears are compliant where the emulated arm's are (what an
+    integrator knows of a harmonic-drive arm); only that, none of the emulator's terms. The
+    default of ``arm_controller``; a config passed to it is used as given."""
+    if not any("gear_compliance" in j.effects for j in arm.joints):
+        return collision
+    return replace(collision, compliant_gears=True)
 
 
 def arm_config(arm: ArmScenario, rate_hz: float = 1000.0):  # noqa: ANN201 - RobotConfig
@@ -308,10 +317,14 @@ def guiding_hands(
     return out
 
 
-def guiding(seconds: float = 600.0, arm: ArmScenario | None = None) -> dict[str, Any]:
+def guiding(
+    seconds: float = 600.0,
+    arm: ArmScenario | None = None,
+    collision_config: CollisionConfig | None = None,
+) -> dict[str, Any]:
     """Hand-guiding of every joint in zfzg for ``seconds``: how many collision reports."""
     a = arm or arm_scenario()
-    ctl = arm_controller(a, Mode.ZFZG)
+    ctl = arm_controller(a, Mode.ZFZG, collision=collision_config)
     run = run_arm(a, ctl, seconds, guiding_hands(a, seconds))
     peak = {n: float(np.abs(run.result.joint(n).hand_torque).max()) for n in run.result.joints}
     return {
@@ -344,7 +357,7 @@ def fig14(mode: Mode = Mode.ZFZG, arm: ArmScenario | None = None) -> dict[str, A
     out = {}
     for key, m in (("off", Mode.OFF), ("on", mode)):
         # without compensation the hand carries the arm: the monitor would call that a load
-        watch = CollisionConfig(enabled=m is not Mode.OFF)
+        watch = replace(with_gears(a, CollisionConfig()), enabled=m is not Mode.OFF)
         ctl = arm_controller(a, m, collision=watch)
         out[key] = run_arm(a, ctl, seconds, hands)
     return out
