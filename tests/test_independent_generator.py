@@ -198,6 +198,18 @@ def test_viscous_nonlinear_is_odd_and_grows_past_a_speed() -> None:
     assert abs(d[0]) < 0.01 and 0.1 < d[1] < 0.25 and d[2] == pytest.approx(-d[1])
 
 
+def test_gear_ripple_grows_with_the_transmitted_torque_at_twice_the_motor_rate() -> None:
+    p = joint_parameters("gear_ripple", 0)
+    phi = np.linspace(0.2, 0.2 + 2 * np.pi / GEAR, 400, endpoint=False)  # one motor turn
+    v = np.full(len(phi), 0.1)
+    on, _ = law(p, "gear_ripple", phi, v, np.zeros(len(phi)), np.full(len(phi), p["T_amb"]), None)
+    off, _ = law(p, None, phi, v, np.zeros(len(phi)), np.full(len(phi), p["T_amb"]), None)
+    ripple = (on - off) * K_LINK / (p["M_grav"] * np.sin(phi))
+    spectrum = np.abs(np.fft.rfft(ripple))
+    assert int(np.argmax(spectrum[1:])) + 1 == 2  # twice per motor turn
+    assert np.max(np.abs(ripple)) == pytest.approx(p["hd_ripple"], rel=0.05)
+
+
 def test_against_gravity_adds_friction_only_while_lifting() -> None:
     p = joint_parameters("against_gravity", 0)
     v = np.array([0.5, -0.5, 0.5, -0.5])

@@ -35,6 +35,7 @@ VOCABULARY = [
     "load_friction",
     "against_gravity",
     "cogging",
+    "gear_ripple",
     "temperature",
     "inertia",
     "backemf",

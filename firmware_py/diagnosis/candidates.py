@@ -31,6 +31,7 @@ VOCABULARY = (
     "load_friction",
     "against_gravity",
     "cogging",
+    "gear_ripple",
     "temperature",
     "inertia",
     "backemf",
@@ -38,7 +39,7 @@ VOCABULARY = (
     "viscous_sublinear",
     "presliding",
 )
-NEEDS_GRAVITY = ("load_friction", "against_gravity")
+NEEDS_GRAVITY = ("load_friction", "against_gravity", "gear_ripple")
 MIN_REVERSALS = 3  # pre-sliding shows only at velocity reversals
 MIN_TEMP_RANGE_C = 0.5
 MAX_HARMONICS = 4
@@ -83,6 +84,10 @@ CONFUSABLE: dict[frozenset[str], str] = {
     frozenset({"viscous_sublinear", "presliding"}): (
         "small-amplitude reversals, then log-spaced slow constant speeds (the film's friction is "
         "a function of speed alone, pre-sliding of the distance since the reversal)"
+    ),
+    frozenset({"cogging", "gear_ripple"}): (
+        "move slowly at angles of small and of large gravity load: harmonic-drive ripple grows "
+        "with the load, cogging does not"
     ),
     frozenset({"cogging", "gravity"}): "move slowly over a full revolution of the motor",
     frozenset({"presliding", "stribeck"}): (
@@ -250,6 +255,19 @@ def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
     return Prepared(t, 1, note)
 
 
+def _gear_ripple(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
+    """The load-modulated line: the residual's strongest spatial line, refined by the SSE."""
+    c0, ratio = spectrum.peak()
+    if not math.isfinite(c0):
+        c0 = 2 * spectrum.resolution if math.isfinite(spectrum.resolution) else 10.0
+    t = make_term("gear_ripple")
+    res = spectrum.resolution if math.isfinite(spectrum.resolution) else 0.01 * c0
+    searcher.search(t, "cycles_per_rev", max(c0 - 1.5 * res, 1.0), c0 + 1.5 * res, 13, log=False)
+    c = t.hyper["cycles_per_rev"]
+    note = f"period {c:.5g} cycles/rev, amplitude ∝ the gravity load, line {ratio:.0f}× the median"
+    return Prepared(t, 1, note)
+
+
 def _presliding(searcher: Searcher) -> Prepared:
     t = make_term("presliding")
     lo, hi = t.hyper_bounds["distance_rad"]
@@ -301,6 +319,8 @@ def prepare(
         return _stribeck(searcher)
     if effect == "cogging":
         return _cogging(searcher, spectrum())
+    if effect == "gear_ripple":
+        return _gear_ripple(searcher, spectrum())
     if effect == "viscous_nonlinear":
         return _viscous_nonlinear(searcher)
     if effect == "viscous_sublinear":

@@ -150,6 +150,11 @@ def _cogging(t: Term, x: _Ctx) -> str:
     return "(0.0 + " + " + ".join(f"({p})" for p in parts) + ")"
 
 
+def _gear_ripple(t: Term, x: _Ctx) -> str:
+    a = x.sub(f"{lit(t.hyper['cycles_per_rev'])} * q")
+    return f"(ig * ({_c(t, 0)} * _sin({a}) + {_c(t, 1)} * _cos({a})))"
+
+
 def _temperature(t: Term, x: _Ctx) -> str:
     dt = x.sub(f"temp - {lit(t.hyper['t0_C'])}")
     sg = x.sign()
@@ -198,6 +203,7 @@ TEMPLATES: dict[str, Template] = {
     "coulomb_gravity_poly": _coulomb_gravity_poly,
     "against_gravity": _against_gravity,
     "cogging": _cogging,
+    "gear_ripple": _gear_ripple,
     "temperature": _temperature,
     "table": _table,
     "backemf": _backemf,

@@ -518,6 +518,36 @@ class Cogging(Term):
 
 
 @dataclass
+class GearRipple(Term):
+    """Harmonic-drive ripple: the torque the gear transmits, modulated at a position period,
+    g·(a·sin(c·q) + b·cos(c·q)) with g the model's gravity current (the load at slow speed) and
+    c cycles per joint revolution (2 × the gear ratio for a harmonic drive's wave generator;
+    searched from the residual's spatial spectrum). Unlike cogging it grows with the load."""
+
+    effect: ClassVar[str] = "gear_ripple"
+    group: ClassVar[Group] = Group.STATIC
+    signature: ClassVar[Signature] = Signature("q")
+    needs: ClassVar[tuple[str, ...]] = ("q",)
+    uses_ig: ClassVar[bool] = True
+    default_hyper: ClassVar[dict[str, float]] = {"cycles_per_rev": 200.0}
+    hyper_bounds: ClassVar[dict[str, tuple[float, float]]] = {"cycles_per_rev": (1.0, 10000.0)}
+
+    @property
+    def coef_names(self) -> tuple[str, ...]:
+        return ("sin_per_A", "cos_per_A")
+
+    def regressors(self, s: State) -> np.ndarray:
+        q = np.asarray(s["q"], float)
+        load = np.asarray(s["ig"], float)
+        c = self.hyper["cycles_per_rev"]
+        return np.column_stack([load * np.sin(c * q), load * np.cos(c * q)])
+
+    def value(self, q: float, qd: float, temp: float, ig: float) -> float:
+        c = self.hyper["cycles_per_rev"]
+        return float(ig * (self.coefs[0] * math.sin(c * q) + self.coefs[1] * math.cos(c * q)))
+
+
+@dataclass
 class Temperature(Term):
     """Friction that changes as the joint warms: (T − T0)·qd and (T − T0)·sign(qd)."""
 
@@ -715,6 +745,7 @@ TERM_TYPES: dict[str, type[Term]] = {
         AgainstGravity,
         LookupTable,
         Cogging,
+        GearRipple,
         Temperature,
         Inertia,
         BackEMF,

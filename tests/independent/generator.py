@@ -31,6 +31,7 @@ EFFECTS: tuple[str, ...] = (
     "load_friction",
     "against_gravity",
     "cogging",
+    "gear_ripple",
     "temperature",
     "backemf",
     "viscous_nonlinear",
@@ -285,6 +286,11 @@ def joint_parameters(hidden: str | None, seed: int) -> dict[str, float]:
         # with speed, so the film's drag grows as speed^n with n below 1
         p["film_n"] = e.uniform(0.4, 0.7)
         p["film_c"] = e.uniform(0.1, 0.16) * K_LINK  # its drag at 1 rad/s [N·m]
+    elif hidden == "gear_ripple":
+        # the flexspline is flexed twice per wave-generator (motor) turn: the torque it
+        # transmits is modulated at twice the motor angle
+        p["hd_ripple"] = e.uniform(0.03, 0.06)  # of the transmitted torque
+        p["hd_ph"] = e.uniform(0, 2 * np.pi)
     elif hidden == "presliding":
         p["x_ps"] = e.uniform(0.0012, 0.004)  # Dahl: Fc/sigma0 [rad]
     return p
@@ -342,6 +348,12 @@ def truth_of(hidden: str | None, p: dict[str, float]) -> dict[str, float | str]:
             when="v * tau_gravity > 0 (lifting)",
             coulomb_A=p["lift_c"] / K_LINK,
             viscous_A_per_rad_s=p["lift_b"] / K_LINK,
+        )
+    elif hidden == "gear_ripple":
+        t.update(
+            form="tau_transmitted * r * sin(2 * theta_motor + ph)",
+            fraction=p["hd_ripple"],
+            cycles_per_rev=2 * GEAR,
         )
     elif hidden == "viscous_sublinear":
         t.update(form="c*|v|^n*sign(v)", n=p["film_n"], coefficient_A=p["film_c"] / K_LINK)
@@ -436,6 +448,10 @@ def law(
             + p["cog2_A"] * np.sin(2 * theta + p["cog2_ph"])
         )
         tau = tau - GEAR * ripple_motor  # motor-side torque maps to the link with the sign flip
+    if hidden == "gear_ripple":
+        theta = -GEAR * phi + p["theta_zero"]
+        transmitted = tau_g + p["J_link"] * a
+        tau = tau + transmitted * p["hd_ripple"] * np.sin(2 * theta + p["hd_ph"])
     return tau / K_LINK, f
 
 
