@@ -4,6 +4,8 @@ It runs ``EmulatorNode.run_realtime`` on a SocketCAN channel (the emulator's rea
 ``firmware-py emulate`` does) and, on SIGTERM, writes a JSON report: every drive event with its
 sub-step, the sub-step of the last accepted setpoint, when EStop frames arrived, and (sub-step,
 q) samples, so the tests judge reactions in the emulator's sub-steps, not in wall time.
+SIGUSR1 injects a fault: every joint's encoder sticks and a hand drags joint 1 0.2 rad down
+at 0.4 rad/s peak (the back-EMF stuck-encoder check's case).
 
 usage: python emulator_proc.py CHANNEL NODES FEEDBACK_HZ Q0_RAD OUT_JSON [WATCHDOG_MS]
 """
@@ -20,7 +22,7 @@ import time
 
 import can
 
-from firmware_py.emulator import EmulatorNode, load_scenario
+from firmware_py.emulator import EmulatorNode, HandScript, SpringDrag, load_scenario
 from firmware_py.protocol import FrameKind, default_codec
 from firmware_py.sim.experiments import representable
 
@@ -46,6 +48,15 @@ def main() -> int:
     node.handle = recording_handle  # type: ignore[method-assign]
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+
+    def stuck_and_drag(signum: int, frame: object) -> None:  # runs in the main thread
+        for n in nodes:
+            node.stick_encoder(n)
+        q = node.joint(nodes[0]).q
+        drag = SpringDrag(0.0, 0.94, q, q - 0.2, 300.0, 30.0, None)  # peak 0.4 rad/s
+        node.set_hand(nodes[0], HandScript([drag]))
+
+    signal.signal(signal.SIGUSR1, stuck_and_drag)
     samples: list[tuple[int, list[float]]] = []
 
     def sampler() -> None:

@@ -241,3 +241,21 @@ def test_estop_reaction_over_vcan_repeated(tmp_path: Path) -> None:
             }
         )
     )
+
+
+def test_a_stuck_encoder_at_low_speed_trips_over_socketcan(tmp_path: Path) -> None:
+    """The back-EMF check with daemon and emulator as separate processes: SIGUSR1 makes the
+    emulator's encoder stick while a hand drags the joint at 0.4 rad/s peak (below the bridge's
+    saturation: the current check alone is blind there); the daemon trips ENCODER_STUCK naming
+    the joint from the Bridge frames' back-EMF, and the drive latches in e-stop, braked. The
+    other two-process tests run the same check with healthy encoders (no false alarm)."""
+    _quiet_bus_or_fail()
+    emu, out = _emulator(tmp_path, (1,))
+    daemon = _daemon(_config(tmp_path, (1,)))
+    emu.p.send_signal(signal.SIGUSR1)
+    daemon.wait_for(r"E-STOP ENCODER_STUCK: joint 1: .*back-EMF")
+    assert daemon.stop() == 4, daemon.lines  # ended with the e-stop latched
+    emu.stop()
+    rep = json.loads(out.read_text())
+    (j,) = rep["joints"]
+    assert j["state"] == "ESTOP" and j["brake"], j
