@@ -279,13 +279,15 @@ def _analyse(
         cols_of.append(list(range(col, col + e.shape[1])))
         col += e.shape[1]
     big = g0.extend(x0, extras, y, bounds) if extras else g0
+    base_cols = list(range(p0))
+    # each candidate fitted with the base, once: the gate and the rich residual both use it
+    thetas = [big.unscale(big.fit(base_cols + c), base_cols + c) for c in cols_of]
+    why_nots = [physical(p.term.effect, t[p0:]) for p, t in zip(prepared, thetas, strict=True)]
     # the residual's whiteness and floor: of the base with every candidate that fits as the
     # effect it is named after (a refused fit would whiten it for the others' gates)
-    rich_cols = list(range(p0))
-    for prep, cols in zip(prepared, cols_of, strict=True):
-        both = rich_cols[:p0] + cols
-        if physical(prep.term.effect, big.unscale(big.fit(both), both)[p0:]) is None:
-            rich_cols += cols
+    rich_cols = base_cols + [
+        k for c, w in zip(cols_of, why_nots, strict=True) if w is None for k in c
+    ]
     x_all = np.column_stack([x0, *extras]) if extras else x0
     r_rich = y - x_all[:, rich_cols] @ big.unscale(big.fit(rich_cols), rich_cols)
     n_eff = min(effective_samples(r_rich), float(n))
@@ -293,12 +295,10 @@ def _analyse(
 
     # stage 4: each candidate through the gate
     found: list[Candidate] = []
-    base_cols = list(range(p0))
-    for prep, cols in zip(prepared, cols_of, strict=True):
+    for prep, cols, theta, why_not in zip(prepared, cols_of, thetas, why_nots, strict=True):
         sel_cols = base_cols + cols
         ho = big.heldout_sse(sel_cols)
         sse1 = big.insample_sse(sel_cols)
-        theta = big.unscale(big.fit(sel_cols), sel_cols)
         ho_rms = math.sqrt(ho.sum() / n)
         gain = heldout_gain(base.heldout_rms, ho_rms)
         dbic = delta_bic(sse0, sse1, len(cols) + prep.n_searched, n_eff)
@@ -306,7 +306,6 @@ def _analyse(
         better = int(np.sum(ho < base_ho))
         sig = passes(gain, dbic, better, len(ho))
         prep.term.coefs = theta[p0:].copy()
-        why_not = physical(prep.term.effect, prep.term.coefs)
         unphysical = why_not if (why_not and sig) else ""
         if why_not:
             sig = False

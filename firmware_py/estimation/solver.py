@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from firmware_py.model.model import JointModel
-from firmware_py.model.terms import Group
+from firmware_py.model.terms import Gravity, Group
 
 IG_PASSES = 3  # gravity-dependent friction sees the fitted gravity current: passes to settle it
 
@@ -195,8 +195,6 @@ def _best_ig_start(
     friction and lowering-only friction of the opposite sign fit alike, beside Coulomb and
     viscous: the orientation keeps "lifting" lifting), and the one whose first pass fits best
     is kept; that gravity itself is one of them."""
-    from firmware_py.model.terms import Gravity
-
     zero = np.zeros(len(s["q"]))
     grav = [t for t in model.terms if t.group is Group.GRAVITY]
     if len(grav) != 1 or not isinstance(grav[0], Gravity):
