@@ -29,6 +29,7 @@ if os.environ.get("WITH_VCAN_GUEST") and os.path.ismount("/run"):
 # runs, so the first four pair up as 1+3 and 2+4. A stale name only loses the ordering.
 LONGEST = (
     "test_arm_control.py::test_no_false_alarms_over_ten_minutes_of_hand_guiding",
+    "test_arm_control.py::test_compliant_gears_no_false_alarms_over_ten_minutes_of_hand_guiding",
     "test_arm_control.py::test_demo_arm_json_has_the_acceptance_keys_and_meets_them",
     "test_arm_control.py::test_fig14_session_compensation_takes_the_weight_off_the_hand",
     "test_arm_control.py::test_hold_drift_after_release_from_five_random_poses",

@@ -229,6 +229,38 @@ def test_lockstep_copies_frame_payloads_as_the_generic_deepcopy_does() -> None:
     assert copy.deepcopy(t).tag == 7
 
 
+def test_lockstep_copies_messages_as_python_can_does() -> None:
+    """The direct Message copy sim.lockstep registers gives every slot python-can's own
+    ``__deepcopy__`` gives, on frames of each kind (and the ones it leaves to python-can)."""
+    import copy
+
+    import can
+
+    import firmware_py.sim.lockstep  # noqa: F401 - registers the copy
+
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    frames = [
+        can.Message(arbitration_id=0x181, data=[1, 2, 3], is_extended_id=False, channel="x"),
+        can.Message(timestamp=2.5, arbitration_id=0x1ABCDEF, data=bytes(8), channel=3),
+        can.Message(arbitration_id=0x10, data=bytes(range(64)), is_fd=True, bitrate_switch=True),
+        can.Message(arbitration_id=0x20, is_remote_frame=True, dlc=4),
+        can.Message(is_error_frame=True, error_state_indicator=True, is_rx=False),
+        can.Message(arbitration_id=0x30, data=[7], channel=[1, 2]),
+    ]
+    odd = can.Message(arbitration_id=0x40, data=[1, 2])
+    odd.data = b"\x05\x06"  # type: ignore[assignment]  # assigned after construction
+    dlc_none = can.Message(arbitration_id=0x41, data=[9])
+    dlc_none.dlc = None  # type: ignore[assignment]
+    for m in [*frames, odd, dlc_none]:
+        got, want = copy.deepcopy(m), m.__deepcopy__({})
+        assert got is not m and got.data is not m.data
+        for name in slots:
+            a, b = getattr(got, name), getattr(want, name)
+            assert a == b and type(a) is type(b), (m, name, a, b)
+    c = copy.deepcopy(frames[5])
+    assert c.channel == [1, 2] and c.channel is not frames[5].channel
+
+
 def test_every_single_joint_effect_is_simulated_on_arms() -> None:
     """The arm keeps every per-joint drive, motor, friction and sensor effect (issue 10 §2)."""
     assert set(ARM_EFFECTS) == set(EFFECT_DEFAULTS)

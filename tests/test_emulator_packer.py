@@ -44,7 +44,26 @@ def test_packer_equals_the_codec_on_in_range_values(f: tuple[FrameKind, int, lis
     sigs = _signals(kind, node)
     values = [min(max(v, s.minimum), s.maximum) for v, s in zip(values, sigs, strict=True)]
     expected = CODEC.encode(kind, node, **dict(zip([s.name for s in sigs], values, strict=True)))
-    assert FramePacker(CODEC, kind, node).pack(*values) == expected
+    packer = FramePacker(CODEC, kind, node)
+    assert packer.pack(*values) == expected
+    assert FramePacker.pack(packer, *values) == expected  # the loop the compiled one unrolls
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_compiled_packer_equals_the_loop_on_any_values(data: st.DataObject) -> None:
+    """The unrolled ``pack`` each packer compiles gives the class's loop's bytes on any input:
+    out of range, NaN, infinite, integers, on every kind the emulator sends."""
+    kind = data.draw(st.sampled_from((*KINDS, FrameKind.BRIDGE, FrameKind.FEEDBACK)))
+    node = data.draw(st.integers(1, 16))
+    packer = FramePacker(CODEC, kind, node)
+    values = [
+        data.draw(st.one_of(st.floats(allow_nan=True), st.integers(-(2**40), 2**40)))
+        for _ in packer.names
+    ]
+    assert packer.pack(*values) == FramePacker.pack(packer, *values)
+    with pytest.raises(ValueError):
+        packer.pack(*values, 0.0)
 
 
 def test_packer_clamps_out_of_range_and_nan_instead_of_raising() -> None:

@@ -200,8 +200,17 @@ def _best_ig_start(
     if len(grav) != 1 or not isinstance(grav[0], Gravity):
         return zero
 
+    # Each trial changes only ig: the matrix ``design`` gives, bit for bit, with the columns
+    # of the terms that do not see ig written once and only the others rewritten per trial.
+    x_all, slices = model.regressor_matrix(s)
+    x = x_all if rows is None else x_all[rows]
+    redo = [(t, sl) for t, sl in zip(model.terms, slices, strict=True) if t.uses_ig]
+
     def first_pass(ig: np.ndarray) -> tuple[float, np.ndarray]:
-        x = design(model, {**s, "ig": ig}, rows)
+        si = {**s, "ig": ig}
+        for t, sl in redo:
+            r = t.regressors(si)
+            x[:, sl] = r if rows is None else r[rows]
         gram = BlockGram.build(x, y, bounds)
         theta = gram.unscale(gram.fit())
         return gram.insample_sse(), theta

@@ -62,6 +62,44 @@ def _deepcopy_bytearray(x: bytearray, memo: dict[int, object]) -> bytearray:
 # gives (exact type only: subclasses keep the generic path).
 copy._deepcopy_dispatch.setdefault(bytearray, _deepcopy_bytearray)  # type: ignore[attr-defined]
 
+_ATOMIC_CHANNEL = (str, int, type(None))
+_new_object = object.__new__
+
+
+def _deepcopy_message(m: can.Message, memo: dict[int, object]) -> can.Message:
+    """``Message.__deepcopy__`` without its two nested deep copies and keyword constructor:
+    the same slots, the payload a fresh bytearray (what the constructor keeps of one). Frames
+    the constructor would change (remote, no dlc, a payload not a bytearray, a channel that
+    is a sequence) take python-can's own path."""
+    data = m.data
+    if (
+        type(data) is not bytearray
+        or m.is_remote_frame
+        or m.dlc is None
+        or type(m.channel) not in _ATOMIC_CHANNEL
+    ):
+        return m.__deepcopy__(memo)
+    y = _new_object(can.Message)
+    y.timestamp = m.timestamp
+    y.arbitration_id = m.arbitration_id
+    y.is_extended_id = m.is_extended_id
+    y.is_remote_frame = False
+    y.is_error_frame = m.is_error_frame
+    y.channel = m.channel
+    y.is_fd = m.is_fd
+    y.is_rx = m.is_rx
+    y.bitrate_switch = m.bitrate_switch
+    y.error_state_indicator = m.error_state_indicator
+    y.data = bytearray(data)
+    y.dlc = m.dlc
+    return y
+
+
+# the virtual bus' deep copy of each frame it delivers, ~5 µs of python-can's generic path per
+# frame (two nested deepcopy calls with their memo, then the keyword constructor); 1.5 µs here.
+# Exact type only: a subclass of Message keeps its own __deepcopy__.
+copy._deepcopy_dispatch.setdefault(can.Message, _deepcopy_message)  # type: ignore[attr-defined]
+
 OnCycle = Callable[[int, float, ControlLoop, EmulatorNode], bool | None]
 Hand = HandScript | Mapping[int, HandScript] | None
 
