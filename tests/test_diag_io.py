@@ -160,3 +160,25 @@ def test_one_experiment_log_and_csv_give_one_verdict(tmp_path: Path) -> None:
     a, b = diagnose(read_samples(log), base), diagnose(read_samples(csv), base)
     assert a.verdict == b.verdict, (a.summary(), b.summary())
     assert a.noise_floor == pytest.approx(b.noise_floor, rel=0.05)
+
+
+def test_ig_trial_grams_equal_fresh_builds_bit_for_bit() -> None:
+    """The ig-start search rewrites a few columns of one design between builds and keeps the
+    rest's squares and scaled values: each build equals ``BlockGram.build`` on that matrix."""
+    from firmware_py.estimation.solver import BlockGram, _Trials
+
+    rng = np.random.default_rng(4)
+    n = 3001
+    x = rng.standard_normal((n, 7)) * np.array([1.0, 1e-3, 5.0, 1.0, 2.0, 1e4, 0.5])
+    x[:, 3] = 0.0  # an unexcited column keeps scale 1
+    y = rng.standard_normal(n)
+    bounds = [slice(k * n // 5, (k + 1) * n // 5) for k in range(5)]
+    changing = [slice(1, 3), slice(6, 7)]
+    trials = _Trials(x, y, bounds, changing)
+    for k in range(4):
+        if k:
+            x[:, 1:3] = rng.standard_normal((n, 2)) * 10.0**k
+            x[:, 6] = np.sin(np.arange(n) * k)
+        got, want = trials.build(), BlockGram.build(x, y, bounds)
+        for name in ("gram", "xty", "yty", "counts", "scale"):
+            assert np.array_equal(getattr(got, name), getattr(want, name)), (k, name)

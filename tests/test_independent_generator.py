@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from functools import cache
 from pathlib import Path
 
@@ -21,6 +22,8 @@ from independent.generator import (
     joint_parameters,
     law,
     make_dataset,
+    write_csv,
+    write_csv_rows,
 )
 
 from firmware_py.data.samples import read_csv
@@ -283,3 +286,20 @@ def test_csv_reads_in_the_tool_and_index(tmp_path: Path) -> None:
     doc = json.loads((tmp_path / "c" / "corpus.json").read_text())
     assert [x["hidden"] for x in doc["datasets"]] == ["offset", None]
     assert doc["datasets"][0]["base_terms"] == ["gravity", "coulomb", "viscous", "inertia"]
+
+
+@pytest.mark.parametrize(("effect", "rate"), [("stribeck", 100), (None, 250)])
+def test_csv_in_one_pass_has_the_row_writers_bytes(
+    effect: str | None, rate: int, tmp_path: Path
+) -> None:
+    """``write_csv`` formats every row at once; ``csv.writer`` row by row gives the same file,
+    also with phase names it must quote."""
+    g = gen(effect, rate)
+    n = len(g.phase)
+    odd = replace(g, phase=np.array((["a,b", 'say "hi"', "x"] * n)[:n]))
+    for k, data in enumerate((g, odd)):
+        write_csv(data, tmp_path / f"fast{k}.csv")
+        write_csv_rows(data, tmp_path / f"rows{k}.csv")
+        fast = (tmp_path / f"fast{k}.csv").read_bytes()
+        assert fast == (tmp_path / f"rows{k}.csv").read_bytes()
+        assert fast.count(b"\r\n") == n + 1

@@ -39,8 +39,14 @@ class BlockGram:
     def build(cls, x: np.ndarray, y: np.ndarray, bounds: Sequence[slice]) -> BlockGram:
         scale = np.sqrt(np.mean(x * x, axis=0)) if x.shape[1] else np.zeros(0)
         scale = np.where(scale > 0, scale, 1.0)
-        xs = x / scale
-        p = x.shape[1]
+        return cls.from_scaled(x / scale, y, bounds, scale)
+
+    @classmethod
+    def from_scaled(
+        cls, xs: np.ndarray, y: np.ndarray, bounds: Sequence[slice], scale: np.ndarray
+    ) -> BlockGram:
+        """``build``'s blocks from the columns already divided by their RMS ``scale``."""
+        p = xs.shape[1]
         gram = np.empty((len(bounds), p, p))
         xty = np.empty((len(bounds), p))
         yty = np.empty(len(bounds))
@@ -177,6 +183,42 @@ def _keep_unexcited(model: JointModel, x: np.ndarray, before: list[np.ndarray]) 
         col += k
 
 
+class _Trials:
+    """``BlockGram.build(x, y, bounds)`` again and again for one matrix ``x`` of which only the
+    columns ``changing`` are rewritten between builds: their squares and scaled values are
+    redone, the rest kept, so each build equals a fresh one bit for bit (the same elementwise
+    operations, the column means over the same array; a column whose RMS came out otherwise
+    than last time, which cannot happen, would rescale every column)."""
+
+    def __init__(
+        self, x: np.ndarray, y: np.ndarray, bounds: Sequence[slice], changing: list[slice]
+    ) -> None:
+        self.x, self.y, self.bounds, self.changing = x, y, bounds, changing
+        self.sq = x * x
+        self.kept = np.ones(x.shape[1], bool)
+        for sl in changing:
+            self.kept[sl] = False
+        self.scale: np.ndarray | None = None
+        self.xs: np.ndarray | None = None
+
+    def build(self) -> BlockGram:
+        x, sq = self.x, self.sq
+        if not x.shape[1]:
+            return BlockGram.build(x, self.y, self.bounds)
+        for sl in self.changing:
+            sq[:, sl] = x[:, sl] * x[:, sl]
+        scale = np.sqrt(np.mean(sq, axis=0))
+        scale = np.where(scale > 0, scale, 1.0)
+        k = self.kept
+        if self.xs is None or not np.array_equal(scale[k], self.scale[k]):  # type: ignore[index]
+            self.xs = x / scale
+        else:
+            for sl in self.changing:
+                self.xs[:, sl] = x[:, sl] / scale[sl]
+        self.scale = scale
+        return BlockGram.from_scaled(self.xs, self.y, self.bounds, scale)
+
+
 IG_START_ANGLES = 12  # where the link may be vertical: starts of the gravity-current passes
 
 
@@ -205,13 +247,14 @@ def _best_ig_start(
     x_all, slices = model.regressor_matrix(s)
     x = x_all if rows is None else x_all[rows]
     redo = [(t, sl) for t, sl in zip(model.terms, slices, strict=True) if t.uses_ig]
+    trials = _Trials(x, y, bounds, [sl for _, sl in redo])
 
     def first_pass(ig: np.ndarray) -> tuple[float, np.ndarray]:
         si = {**s, "ig": ig}
         for t, sl in redo:
             r = t.regressors(si)
             x[:, sl] = r if rows is None else r[rows]
-        gram = BlockGram.build(x, y, bounds)
+        gram = trials.build()
         theta = gram.unscale(gram.fit())
         return gram.insample_sse(), theta
 

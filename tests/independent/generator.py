@@ -13,6 +13,7 @@ accelerates q positive) with its own encoder zero. See README.md next to this fi
 from __future__ import annotations
 
 import csv
+import io
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -700,7 +701,30 @@ def generate(effect: str | None, rate_hz: float, seed: int) -> Generated:
 
 
 def write_csv(g: Generated, path: Path) -> None:
-    """The tool's sample CSV: t, joint, q, qd, i, i_cmd, temp, phase (joint number 3)."""
+    """The tool's sample CSV: t, joint, q, qd, i, i_cmd, temp, phase (joint number 3). The rows
+    are formatted in one pass and written at once (what ``csv.writer`` writes row by row: its
+    own quoting for the phase names, ``\\r\\n`` line ends; a test compares the bytes)."""
+    c = g.columns
+
+    def field(text: str) -> str:  # a name as csv.writer quotes it (if it must)
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="").writerow([text])
+        return buf.getvalue()
+
+    names = {str(p): field(str(p)) for p in np.unique(g.phase)}
+    head = io.StringIO()
+    csv.writer(head).writerow(["t", "joint", "q", "qd", "i", "i_cmd", "temp", "phase"])
+    row = "{:.6f},3,{:.9f},{:.7g},{:.3f},{:.3f},{:.1f},{}\r\n".format
+    cols = [np.asarray(c[k]).tolist() for k in ("t", "q", "qd", "i", "i_cmd", "temp")]
+    phase = [names[str(p)] for p in g.phase]
+    with open(path, "w", newline="") as f:
+        f.write(head.getvalue())
+        f.write("".join(map(row, *cols, phase)))
+
+
+def write_csv_rows(g: Generated, path: Path) -> None:
+    """``write_csv`` row by row through ``csv.writer``: the reference its bytes are checked
+    against."""
     c = g.columns
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
