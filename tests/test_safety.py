@@ -27,6 +27,7 @@ from firmware_py.control import (
     CONFIG_DIR,
     CompensationController,
     ConfigError,
+    FrameRecorder,
     JointFeedback,
     JointLimits,
     load_config,
@@ -34,6 +35,7 @@ from firmware_py.control import (
 )
 from firmware_py.control.ctlsock import ControlSocket
 from firmware_py.control.loop import Phase
+from firmware_py.control.rawcan import RawCanPath
 from firmware_py.control.safety import STUCK_S
 from firmware_py.control.validate import check_models
 from firmware_py.emulator import HandScript, Push
@@ -766,6 +768,52 @@ def test_record_holds_every_frame_of_a_30000_per_second_flood(
     frames = list(can.LogReader(str(path)))
     assert sum(1 for f in frames if f.arbitration_id == 0x7F0) == sent == 30_000
     assert len(frames) == loop.table.frames + loop.sent
+
+
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_raw_frames_are_recorded_with_their_flags_and_kernel_stamps(
+    tmp_path: Path, suffix: str
+) -> None:
+    """The SocketCAN recording path hands the recorder raw frames (``can_id`` with its flag
+    bits, the kernel's timestamp); the file must read back as python-can would have had them
+    (the SocketCAN test over vcan is in tests/vcan/test_safety_vcan.py)."""
+    path = tmp_path / f"raw{suffix}"
+    rec = FrameRecorder(path, channel="vcan0")
+    rec.add_raw(0x101, b"\x01\x02", 1000.25, False, rx=False)
+    rec.add_raw(0x80000000 | 0x1ABCDE, b"\x07" * 8, 1000.5, False, rx=True)
+    rec.add_raw(0x20000000 | 0x004, b"\x00" * 8, 1000.75, False, rx=True)
+    rec.close()
+    std, ext, err = list(can.LogReader(str(path)))
+    assert (std.arbitration_id, std.is_extended_id, bytes(std.data)) == (0x101, False, b"\x01\x02")
+    assert (ext.arbitration_id, ext.is_extended_id, bytes(ext.data)) == (
+        0x1ABCDE,
+        True,
+        b"\x07" * 8,
+    )
+    assert err.is_error_frame
+    t = [f.timestamp for f in (std, ext, err)]  # (BLF reads back relative to its start)
+    assert [x - t[0] for x in t] == pytest.approx([0.0, 0.25, 0.5], abs=1e-3)
+
+
+def test_the_recording_drain_takes_at_most_its_limit_a_cycle() -> None:
+    """A flood faster than the drain held a recording daemon's cycle in its drain (no
+    setpoints for the flood's length: 642 cycles in 27 s at 100 Hz in the vcan guest); the
+    drain now stops at its limit and leaves the rest in the socket for the next cycle. A
+    datagram socket pair stands in for the CAN socket (the same recvmsg, can_frame bytes)."""
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    with a, b:
+        for k in range(100):
+            b.send((0x7F0).to_bytes(4, "little") + bytes([4, 0, 0, 0]) + k.to_bytes(8, "little"))
+        path = RawCanPath(a)
+        seen: list[tuple[int, bytes]] = []
+        used: list[int] = []
+
+        def keep(i: int, d: bytes, ts: float, fd: bool) -> None:
+            seen.append((i, d))
+
+        got = [path.drain_stamped(lambda i, d, c: used.append(c), keep, c, 40) for c in (1, 2, 3)]
+    assert got == [40, 40, 20] and used == [1] * 40 + [2] * 40 + [3] * 20
+    assert seen == [(0x7F0, k.to_bytes(4, "little")) for k in range(100)]
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])

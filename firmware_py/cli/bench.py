@@ -20,6 +20,10 @@ Sections (run in this order; --only picks some):
             a flood for 60 s: in process, the recorder alone at 30,000 frames/s, and the
             daemon with three udp_multicast sender processes in with-netns at 30,000 frames/s
             (quick: 10^5, 10^3, 20 runs, 5 s)
+  safety_vcan  SAFETY.md's SocketCAN figures, in the vcan guest ($FWPY_WITH_VCAN, else
+            ../shared/tools/with-vcan): each vcan hazard 20 times (quick: 3) with daemon,
+            emulator and tools as processes, judged on kernel timestamps; --record under a
+            flood over vcan0 (not part of a plain `firmware-py bench`: run it with --only)
 
 Timing on a shared machine is noisy: these are figures to record with the hardware, not tests.
 
@@ -54,6 +58,7 @@ TARGETS = {
     "overruns_60s": ("<=", 0.0),
     "ingest_fps": (">=", 30_000.0),
 }
+ON_REQUEST = frozenset({"safety_vcan"})
 KEYS = (
     "work_p50_us",
     "work_p99_us",
@@ -95,6 +100,7 @@ def sections() -> dict:
     s["e2e"] = bench_e2e.run
     s["arm"] = _arm_section
     s["safety"] = safety_bench.run
+    s["safety_vcan"] = safety_bench.run_vcan
     try:
         diag = importlib.import_module("firmware_py.diagnosis.bench")
         s["diagnose"] = diag.bench_section
@@ -125,7 +131,8 @@ def _machine() -> str:
 
 def run(args: argparse.Namespace) -> int:
     avail = sections()
-    names = args.only.split(",") if args.only else list(avail)
+    # the vcan guest's section boots a VM for ~15 min: only when asked for by name
+    names = args.only.split(",") if args.only else [n for n in avail if n not in ON_REQUEST]
     unknown = [n for n in names if n not in avail]
     if unknown:
         print(f"firmware-py bench: unknown sections {unknown}; have {list(avail)}", file=sys.stderr)

@@ -270,6 +270,8 @@ def run(args: argparse.Namespace) -> int:
         if ctl is not None:
             ctl.close()
         if recorder is not None:
+            loop.drain_rest()  # what the socket still holds goes to the file too
+            loop.check_drops()  # the socket's last word on dropped frames, before it closes
             try:
                 recorder.close()
                 say(f"recorded {recorder.written} frames to {recorder.path}")

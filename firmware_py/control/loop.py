@@ -17,7 +17,13 @@ import can
 
 from firmware_py.control.config import RobotConfig
 from firmware_py.control.feedback import FeedbackTable
-from firmware_py.control.rawcan import RawCanPath, raw_socket
+from firmware_py.control.rawcan import (
+    BATCH,
+    RawCanPath,
+    grow_rcvbuf,
+    raw_socket,
+    socket_drops,
+)
 from firmware_py.control.safety import Safety, Trip
 from firmware_py.control.setpoint_pack import GroupPacker, SetpointPacker
 from firmware_py.control.source import CommandSource
@@ -38,6 +44,10 @@ from firmware_py.protocol.enums import ESTOP_SOURCE_CONTROLLER
 ESTOP_REPEAT_S = 0.1  # while latched, the e-stop is re-broadcast this often (drives that reboot)
 CLEAR_FAULT_EVERY_S = 0.05  # while waiting, latched drives are asked to clear this often
 DISABLE_CYCLES = 3  # disable setpoints sent at the end of a ramp-down
+# a recording daemon drains at most this many frames a second's worth per cycle (60 a cycle at
+# 1 kHz): a flood beyond what the drain can take must not stop the cycle; the socket's buffer
+# keeps the rest, and what it cannot hold the kernel counts (said on the error log)
+RECORD_DRAIN_FPS = 60_000
 # python-can buses whose ``send`` copies (virtual: a deep copy per receiver) or serialises
 # (UDP multicast, SocketCAN) the frame before it returns and keep nothing: the packed layouts
 # refill the same Message objects every cycle on these (exact types; anything else, or a
@@ -91,10 +101,21 @@ class ControlLoop:
         log_error: Callable[[str], None] | None = None,
     ) -> None:
         self.bus = bus
-        # on SocketCAN (and while nothing records Message objects) feedback is drained and
-        # setpoints are sent as bytes on python-can's own socket; raw=False keeps the Message API
-        sock = raw_socket(bus) if raw and recorder is None else None
+        # on SocketCAN feedback is drained and setpoints are sent as bytes on python-can's own
+        # socket (a recorder then gets the raw frames with their kernel timestamps, if it takes
+        # them: FrameRecorder does); raw=False keeps the Message API
+        add_raw = getattr(recorder, "add_raw", None)
+        sock = raw_socket(bus) if raw and (recorder is None or add_raw is not None) else None
         self.raw = RawCanPath(sock) if sock is not None else None
+        self._rec_raw: Callable[..., None] | None = add_raw if self.raw is not None else None
+        # a recording daemon must hold every frame: a receive buffer for seconds of a flood,
+        # and whatever the kernel still drops at the socket is counted and said, never silent
+        rsock = raw_socket(bus) if recorder is not None else None
+        self.rcvbuf = grow_rcvbuf(rsock) if rsock is not None else None
+        self._drop_sock = rsock if rsock is not None and socket_drops(rsock) is not None else None
+        self.kernel_drops = 0
+        self._drops_every = max(1, round(config.rate_hz))  # looked at once a second
+        self._drain_limit = max(BATCH, round(RECORD_DRAIN_FPS / config.rate_hz))
         self.config = config
         self.source = source
         self.codec = codec or default_codec()
@@ -179,8 +200,13 @@ class ControlLoop:
         self.work.add_ns(time.perf_counter_ns() - t0)
 
     def _drain(self, n: int) -> None:
+        if self._drop_sock is not None and n % self._drops_every == 0:
+            self.check_drops()
         if self.raw is not None:
-            self.raw.drain(self.table.ingest_raw, n)
+            if self._rec_raw is not None:
+                self.raw.drain_stamped(self.table.ingest_raw, self._seen_raw, n, self._drain_limit)
+            else:
+                self.raw.drain(self.table.ingest_raw, n)
             if self.raw.recv_error is not None:  # interface down, socket gone
                 self._bus_fault(f"receive failed: {self.raw.recv_error}")
                 self.raw.recv_error = None
@@ -188,6 +214,39 @@ class ControlLoop:
         err = self.table.drain(self.bus.recv, n, self._seen)
         if err is not None:  # interface down, socket gone
             self._bus_fault(f"receive failed: {err}")
+
+    def drain_rest(self) -> int:
+        """At exit: what a recording daemon's socket still holds (the per-cycle limit left it
+        there under a flood) goes to the recording; returns how many frames."""
+        if self.raw is None or self._rec_raw is None:
+            return 0
+        total = 0
+        while got := self.raw.drain_stamped(
+            self.table.ingest_raw, self._seen_raw, self.cycle_index, 1 << 20
+        ):
+            total += got
+        return total
+
+    def _seen_raw(self, can_id: int, data: bytes, ts: float, fd: bool) -> None:
+        self._rec_raw(can_id, data, ts, fd, rx=True)  # type: ignore[misc]
+
+    def check_drops(self) -> None:
+        """One line on the error log for every second in which the kernel dropped frames at
+        the recording socket (its receive buffer was full): the recording misses them."""
+        if self._drop_sock is None:
+            return
+        drops = socket_drops(self._drop_sock)
+        if drops is None or drops <= self.kernel_drops:
+            return
+        text = (
+            f"cycle {self.cycle_index}: RECORD: the kernel dropped {drops - self.kernel_drops} "
+            f"frames at the socket (receive buffer full; {drops} in all): the recording "
+            "misses them"
+        )
+        self.kernel_drops = drops
+        self.messages.append(text)
+        if self._err is not None:
+            self._err(text)
 
     def _handle_estops(self, n: int) -> None:
         if not self.table.estops:  # the common case: no list swapped every cycle
@@ -355,6 +414,8 @@ class ControlLoop:
     def _send_raw(self, frame_id: int, data: bytes, fd: bool = False) -> None:
         if self.raw is not None and self.raw.send(frame_id, data, fd):
             self.sent += 1
+            if self._rec_raw is not None:
+                self._rec_raw(frame_id, data, time.time(), fd, rx=False)
             if self.bus_down:
                 self._bus_back()
         else:
@@ -486,5 +547,11 @@ class ControlLoop:
         if self.bus_fault is not None:
             lines.append(
                 f"bus fault: {self.bus_fault}" + (" (still down)" if self.bus_down else "")
+            )
+        if self._drop_sock is not None:
+            self.check_drops()
+            lines.append(
+                f"recording socket: receive buffer {self.rcvbuf} bytes, kernel drops "
+                f"{self.kernel_drops}"
             )
         return "\n".join(lines)

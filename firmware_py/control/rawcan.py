@@ -12,6 +12,8 @@ wants ``Message`` objects.
 from __future__ import annotations
 
 import socket
+import struct
+import time
 from collections.abc import Callable
 
 import can
@@ -21,6 +23,14 @@ CANFD_MTU = 72  # struct canfd_frame
 CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 CANFD_BRS = 0x01
 BATCH = 32
+# a recording daemon's socket (``--record``): a receive buffer that holds seconds of a flood,
+# and the kernel's count of the frames it still had to drop (linux/sock_diag.h)
+RECORD_RCVBUF = 64 * 1024 * 1024
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+SO_MEMINFO, SK_MEMINFO_DROPS, SK_MEMINFO_VARS = 55, 8, 9
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("@ll")
+_ANC = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 def raw_socket(bus: can.BusABC) -> socket.socket | None:
@@ -29,6 +39,26 @@ def raw_socket(bus: can.BusABC) -> socket.socket | None:
     if isinstance(sock, socket.socket) and sock.family == getattr(socket, "AF_CAN", -1):
         return sock
     return None
+
+
+def grow_rcvbuf(sock: socket.socket, size: int = RECORD_RCVBUF) -> int:
+    """Ask for a ``size`` receive buffer (SO_RCVBUFFORCE as root, beyond net.core.rmem_max;
+    else SO_RCVBUF, capped there); returns what the kernel granted (it doubles the request)."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+
+
+def socket_drops(sock: socket.socket) -> int | None:
+    """The frames the kernel dropped at this socket because its receive buffer was full
+    (SO_MEMINFO's SK_MEMINFO_DROPS), or None where the kernel does not say."""
+    try:
+        raw = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * SK_MEMINFO_VARS)
+    except OSError:
+        return None
+    return int(struct.unpack_from("I", raw, 4 * SK_MEMINFO_DROPS)[0])
 
 
 class RawCanPath:
@@ -74,6 +104,45 @@ class RawCanPath:
             if got < batch:
                 self.frames_in += total
                 return total
+
+    def drain_stamped(
+        self,
+        use: Callable[[int, bytes, int], None],
+        seen: Callable[[int, bytes, float, bool], None],
+        cycle: int,
+        limit: int,
+    ) -> int:
+        """``drain`` for a recording daemon: each frame also goes to ``seen(can_id with
+        flags, data, kernel timestamp, fd)`` first, one ``recvmsg`` a frame (python-can's
+        receive costs a ``select`` more, and a Message the loop does not need). At most
+        ``limit`` frames a cycle: a flood faster than the drain must not hold the cycle in
+        here (no setpoints); the rest waits in the socket's buffer for the next cycle."""
+        recvmsg_into = self.sock.recvmsg_into
+        buf = self.bufs[0]
+        bufs = [buf]
+        total = 0
+        while total < limit:
+            try:
+                n, anc, _, _ = recvmsg_into(bufs, _ANC, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as e:  # interface down: never raised, the loop reports it
+                self.recv_error = e
+                break
+            ts = 0.0
+            for level, kind, d in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, ns = _TIMESPEC.unpack_from(d)
+                    ts = sec + ns * 1e-9
+            k = buf[4]
+            if k > (8 if n == CAN_MTU else 64):
+                k = 0
+            can_id, data = int.from_bytes(buf[0:4], "little"), bytes(buf[8 : 8 + k])
+            seen(can_id, data, ts or time.time(), n == CANFD_MTU)
+            use(can_id, data, cycle)
+            total += 1
+        self.frames_in += total
+        return total
 
     def send(self, frame_id: int, data: bytes, fd: bool = False) -> bool:
         """One frame from packed bytes; False (counted) if the socket refuses it."""

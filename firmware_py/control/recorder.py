@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 
 _STOP = None
+_EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
 
 
 class FrameRecorder:
@@ -30,7 +31,9 @@ class FrameRecorder:
         self.clock = clock
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = can.Logger(str(self.path))  # raises ValueError on an unknown suffix
-        self._q: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self._q: queue.SimpleQueue[can.Message | tuple[int, bytes, float, bool, bool] | None] = (
+            queue.SimpleQueue()
+        )
         self.written = 0
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._drain, name="frame-recorder", daemon=True)
@@ -45,6 +48,11 @@ class FrameRecorder:
         msg.is_rx = rx
         self._q.put(msg)
 
+    def add_raw(self, can_id: int, data: bytes, timestamp: float, fd: bool, *, rx: bool) -> None:
+        """A frame as the raw SocketCAN path has it (``can_id`` with its flag bits): the
+        writer thread builds the Message, so the loop pays one queue put."""
+        self._q.put((can_id, data, timestamp, fd, rx))
+
     @property
     def backlog(self) -> int:
         """Frames added and not yet written (the writer is behind by this many)."""
@@ -55,6 +63,20 @@ class FrameRecorder:
             msg = self._q.get()
             if msg is _STOP:
                 break
+            if isinstance(msg, tuple):
+                can_id, data, ts, fd, rx = msg
+                msg = can.Message(
+                    timestamp=self.clock() if self.clock is not None else ts,
+                    arbitration_id=can_id & (0x1FFFFFFF if can_id & (_EFF | _ERR) else 0x7FF),
+                    is_extended_id=bool(can_id & _EFF),
+                    is_remote_frame=bool(can_id & _RTR),
+                    is_error_frame=bool(can_id & _ERR),
+                    is_fd=fd,
+                    data=data,
+                    channel=self.channel,
+                    is_rx=rx,
+                    check=False,
+                )
             try:
                 self._writer.on_message_received(msg)
                 self.written += 1

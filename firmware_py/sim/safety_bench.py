@@ -39,6 +39,7 @@ from firmware_py.control.runner import Runner, RunOptions
 from firmware_py.emulator import HandScript, Push, SpringDrag
 from firmware_py.model import Mode
 from firmware_py.protocol import DriveState, FrameKind, default_codec
+from firmware_py.sim import vcan_bench
 from firmware_py.sim.experiments import (
     DRAG_DAMPING,
     DRAG_STIFFNESS,
@@ -67,8 +68,7 @@ def _sim(
     return sim
 
 
-def _stats(xs: list[float]) -> dict[str, float]:
-    return {"runs": len(xs), "median": statistics.median(xs), "worst": max(xs)}
+_stats = vcan_bench.stats
 
 
 class _NanAfter:
@@ -634,6 +634,72 @@ def process_flood(seconds: float, fps: float = 30_000.0, senders: int = 3) -> di
     if r.returncode not in (0, 1):
         return {"record_flood_skipped": (r.stderr.strip().splitlines() or ["failed"])[-1]}
     return dict(json.loads(r.stdout))
+
+
+def with_vcan() -> Path:
+    """The with-vcan script: $FWPY_WITH_VCAN (a copy that boots where the shared one cannot),
+    else ../shared/tools/with-vcan next to the checkout (as the Makefile finds it)."""
+    env = os.environ.get("FWPY_WITH_VCAN")
+    return Path(env) if env else NETNS.parent / "with-vcan"
+
+
+def in_guest(module: str, *args: str, timeout: float) -> dict[str, Any]:
+    """``python -m module args`` inside the vcan guest; its JSON on stdout, or a
+    ``vcan_skipped`` reason where the guest cannot start."""
+    tool = with_vcan()
+    if not tool.exists():
+        return {"vcan_skipped": f"{tool} not found (set FWPY_WITH_VCAN)"}
+    r = subprocess.run(
+        ["bash", str(tool), sys.executable, "-m", module, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    if r.returncode == 3 and "cannot start VM" in r.stderr:
+        return {"vcan_skipped": r.stderr.strip().splitlines()[-1]}
+    try:
+        return dict(json.loads(r.stdout))
+    except json.JSONDecodeError:
+        return {f"{module}_error": (r.stderr.strip().splitlines() or ["no output"])[-1]}
+
+
+def run_vcan(quick: bool) -> dict[str, Any]:
+    """``firmware-py bench --only safety_vcan``: the vcan bench's reactions (20 runs each;
+    quick: 3) and ``--record`` under a flood over SocketCAN, both in the vcan guest."""
+    runs = 3 if quick else 20
+    figs = in_guest("firmware_py.sim.vcan_bench", "--runs", str(runs), timeout=3600.0)
+    figs.update(socketcan_flood(5.0 if quick else 60.0))
+    return figs
+
+
+def _flood_in_guest(fps: float, seconds: float) -> dict[str, Any]:
+    return in_guest(
+        "firmware_py.sim.record_flood",
+        *("--socketcan", "vcan0", "--fps", repr(fps), "--seconds", repr(seconds)),
+        timeout=seconds + 600.0,
+    )
+
+
+def socketcan_flood(seconds: float, fps: float = 30_000.0) -> dict[str, Any]:
+    """``--record`` over SocketCAN in the vcan guest: ``fps`` (3 raw-socket senders) for
+    ``seconds``; where frames were lost (every loss counted by the kernel and said by the
+    daemon), lower rates for as long, down to the first held with 0 loss (a shorter run
+    would only show what the 128 MiB receive buffer absorbs, not what the drain keeps up
+    with)."""
+    res = _flood_in_guest(fps, seconds)
+    figs = {f"socketcan_{k}": v for k, v in res.items()}
+    if res.get("record_flood_every_frame", True):
+        return figs
+    ladder = []
+    for rate in (10_000.0, 7_500.0, 5_000.0, 2_500.0):
+        r = _flood_in_guest(rate, seconds)
+        keys = ("fps", "sent", "held", "socket_drops", "accounted")
+        ladder.append({k: r.get(f"record_flood_{k}") for k in keys})
+        if r.get("record_flood_every_frame"):
+            figs["socketcan_held_fps"] = r.get("record_flood_fps")
+            break
+    figs["socketcan_ladder"] = ladder
+    return figs
 
 
 def run(quick: bool) -> dict[str, Any]:

@@ -7,10 +7,10 @@ and stale limits of test_two_process; wall-clock waits only bound a hang."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -32,33 +32,13 @@ from test_two_process import (  # tests/vcan is on sys.path (pytest's prepend im
 from firmware_py.cli.estop import estop_message
 from firmware_py.protocol import EStopReason, FrameKind, SetpointMode
 from firmware_py.protocol.control_socket import request, socket_path
+from firmware_py.sim import vcan_bench as vb
 
 pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 BASE = ["--interface", "socketcan", "--channel", CHANNEL]
 
 
-def _modes(frames: list[can.Message]) -> list[int]:
-    out = []
-    for m in frames:
-        lay = CODEC.by_id.get(m.arbitration_id)
-        if lay is not None and lay.kind is FrameKind.SETPOINT:
-            out.append(int(CODEC.decode(m.arbitration_id, m.data).values["mode"]))
-    return out
-
-
-def _frames_after(
-    bus: can.BusABC, t0: float, enough: Callable[[list[can.Message]], bool]
-) -> list[can.Message]:
-    """The frames the kernel stamped at or after ``t0`` (SocketCAN receive time, the guest's
-    wall clock), read until ``enough`` says so: whatever the socket queued before is skipped
-    however long its backlog is. HANG_S only bounds a hang."""
-    out: list[can.Message] = []
-    end = time.monotonic() + HANG_S
-    while time.monotonic() < end and not enough(out):
-        m = bus.recv(0.05)
-        if m is not None and m.timestamp >= t0:
-            out.append(m)
-    return out
+_modes, _frames_after = vb.modes, vb.frames_after
 
 
 def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> None:
@@ -100,8 +80,7 @@ def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> N
     assert all(c["action"] == 1 for c in clears)  # the daemon re-asserts, never clears
 
 
-def _ip(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["ip", "link", "set", CHANNEL, *args], capture_output=True, text=True)
+_ip = vb.ip_link
 
 
 def test_interface_down_is_a_latched_bus_fault_until_the_operator_clears(tmp_path: Path) -> None:
@@ -191,14 +170,15 @@ def test_sigkill_leaves_a_socket_the_next_daemon_replaces(tmp_path: Path) -> Non
     assert not path.exists()
 
 
-RUNS = 20
+RUNS = 2  # the e-stop latches again after the operator's clear; ≥ 20 runs: the vcan bench
 
 
 def test_estop_reaction_over_vcan_repeated(tmp_path: Path) -> None:
     """The e-stop path over SocketCAN, RUNS times against one daemon and one emulator: the
-    operator's frame (from this process) to every drive's latch, on the emulator's step clock;
-    each time the operator's clear through the daemon's socket resumes. The figures (median,
-    worst) go to bench-results/vcan_reactions.json for SAFETY.md."""
+    operator's frame (from this process) latches every drive within 2 cycles on the
+    emulator's step clock; each time the operator's clear through the daemon's socket
+    resumes. The median and worst over ≥ 20 runs come from ``firmware_py.sim.vcan_bench``
+    (``firmware-py bench --only safety_vcan``)."""
     _quiet_bus_or_fail()
     nodes = (1, 2)
     emu, out = _emulator(tmp_path, nodes)
@@ -218,29 +198,11 @@ def test_estop_reaction_over_vcan_repeated(tmp_path: Path) -> None:
     per_cycle = rep["substep_hz"] / RATE
     rx = rep["estop_rx"]
     assert len(rx) >= RUNS
-    reactions = []
     for j in rep["joints"]:
         at = [s for s, n in j["events"] if n == "estop"]
         assert len(at) == RUNS, j["events"]
         for a in at:  # the frame that latched it: the last one received at or before
-            r = a - max(s for s in rx if s <= a)
-            assert r / per_cycle <= 2
-            reactions.append(r / rep["substep_hz"] * 1e3)  # ms on the emulator's clock
-    reactions.sort()
-    res = Path(__file__).resolve().parents[2] / "bench-results" / "vcan_reactions.json"
-    res.parent.mkdir(exist_ok=True)
-    res.write_text(
-        json.dumps(
-            {
-                "estop_frame_to_drive_latch_ms": {
-                    "runs": len(reactions),
-                    "median": reactions[len(reactions) // 2],
-                    "worst": reactions[-1],
-                },
-                "rate_hz": RATE,
-            }
-        )
-    )
+            assert (a - max(s for s in rx if s <= a)) / per_cycle <= 2
 
 
 def test_a_stuck_encoder_at_low_speed_trips_over_socketcan(tmp_path: Path) -> None:
@@ -259,3 +221,41 @@ def test_a_stuck_encoder_at_low_speed_trips_over_socketcan(tmp_path: Path) -> No
     rep = json.loads(out.read_text())
     (j,) = rep["joints"]
     assert j["state"] == "ESTOP" and j["brake"], j
+
+
+def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
+    tmp_path: Path,
+) -> None:
+    """`--record` on SocketCAN: the recording daemon drains python-can's socket raw (kernel
+    timestamps, one recvmsg a frame), with a receive buffer for seconds of a flood and the
+    kernel's drop count (SO_MEMINFO) in its report. A 5,000-frame burst from cangen (as fast
+    as it sends) overflowed the default buffer and was lost without a word; now every frame
+    is in the file, the setpoints the daemon sent too, and the report says 0 drops."""
+    _quiet_bus_or_fail()
+    emu, _ = _emulator(tmp_path, (1,))
+    rec = tmp_path / "burst.blf"
+    daemon = _daemon(_config(tmp_path, (1,)), "--record", str(rec))
+    t0 = time.time()
+    n = 5000
+    r = subprocess.run(
+        ["cangen", CHANNEL, "-I", "7F0", "-L", "4", "-D", "i", "-g", "0", "-n", str(n), "-p", "10"],
+        capture_output=True,
+        text=True,
+        timeout=HANG_S,
+    )
+    assert r.returncode == 0, r.stderr
+    time.sleep(0.5)
+    assert daemon.stop() == 0, daemon.lines
+    emu.stop()
+    (drops,) = [
+        int(m.group(1))
+        for ln in daemon.lines
+        if (m := re.search(r"recording socket: receive buffer \d+ bytes, kernel drops (\d+)", ln))
+    ]
+    frames = list(can.LogReader(str(rec)))
+    numbers = {int.from_bytes(f.data, "little") for f in frames if f.arbitration_id == 0x7F0}
+    assert drops == 0 and numbers == set(range(n)), (drops, len(numbers))
+    setpoint = CODEC.frame_id(FrameKind.SETPOINT, 1)
+    assert any(f.arbitration_id == setpoint and not f.is_rx for f in frames)  # what it sent
+    stamps = [f.timestamp for f in frames if f.arbitration_id == 0x7F0]
+    assert t0 <= min(stamps) and max(stamps) <= time.time()  # the kernel's receive stamps

@@ -1,5 +1,5 @@
 """Two processes over real SocketCAN (inside ../shared/tools/with-vcan): the daemon
-(`firmware-py run`) and the emulator are separate processes at 250 Hz; `firmware-py estop`
+(`firmware-py run`) and the emulator are separate processes at 100 Hz; `firmware-py estop`
 and `firmware-py mode` are a third. Reactions are counted on the reacting side's own clock:
 the emulator's sub-steps for the watchdog and the e-stop, the daemon's cycles for feedback
 loss. Wall-clock waits below only bound a hang; they are never the measurement."""
@@ -8,11 +8,8 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import signal
 import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,138 +17,25 @@ from pathlib import Path
 import can
 import pytest
 
-from firmware_py.protocol import DriveState, EStopReason, FrameKind, default_codec
+from firmware_py.protocol import DriveState, EStopReason
+from firmware_py.sim import vcan_bench as vb
 
 pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("vcan0")]
 
-HERE = Path(__file__).resolve().parent
-RATE = 100.0  # the guest's system calls are ~100x slower: stay at the low end of 100-250 Hz
-# The guest is one host process sharing the host's CPUs with everything else running there;
-# on a loaded host it stalls for 100 ms and more. The drives' watchdog and the daemon's stale
-# limit are therefore set beyond such stalls; the reactions are still judged exactly, in the
-# reacting side's own clock (the default 20 ms / 3 cycles are tested in lock-step in process).
-WATCHDOG_MS = 1000.0  # 100 setpoint periods
-STALE_CYCLES = 100  # for the tests that must not trip on a stall before their action
-STALE_CYCLES_LOSS = 60  # the feedback-loss test: detection must come at exactly this + 1
-STARTUP_TIMEOUT_S = 5.0  # the guest may stall for a second while the daemon starts
-CHANNEL = "vcan0"
-CODEC = default_codec()
-HANG_S = 90.0  # generous: imports in the guest are slow; only a hang gets this far
-
-
-_LIVE: list[Proc] = []  # every process a test started; the fixture kills what is left
+# the processes, configs and frame helpers are the vcan bench's (firmware_py.sim.vcan_bench),
+# which repeats these hazards ≥ 20 times for SAFETY.md's figures; the tests run each once
+CHANNEL, CODEC, HANG_S, RATE = vb.CHANNEL, vb.CODEC, vb.HANG_S, vb.RATE
+WATCHDOG_MS, STALE_CYCLES_LOSS = vb.WATCHDOG_MS, vb.STALE_CYCLES_LOSS
+Proc = vb.Proc
+_cli, _config, _emulator, _daemon = vb.cli, vb.config, vb.start_emulator, vb.start_daemon
+_drain, _states, _quiet_bus_or_fail = vb.drain, vb.states, vb.quiet_bus_or_fail
 
 
 @pytest.fixture(autouse=True)
 def _no_leftovers() -> Iterator[None]:
     """A failed test must not leave a daemon or an emulator on vcan0 for the next one."""
     yield
-    while _LIVE:
-        p = _LIVE.pop()
-        if p.p.poll() is None:
-            p.p.kill()
-            p.p.wait(timeout=HANG_S)
-
-
-def _quiet_bus_or_fail() -> None:
-    with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
-        stray = _drain(bus, 0.3)
-    assert not stray, f"vcan0 is not quiet before the test: {stray[:3]}"
-
-
-class Proc:
-    """A subprocess whose stdout lines are collected by a thread."""
-
-    def __init__(self, args: list[str]) -> None:
-        self.p = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
-        )
-        _LIVE.append(self)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, pattern: str, after: int = 0) -> re.Match[str]:
-        rx = re.compile(pattern)
-        end = time.monotonic() + HANG_S
-        while time.monotonic() < end:
-            for ln in self.lines[after:]:
-                m = rx.search(ln)
-                if m:
-                    return m
-            if self.p.poll() is not None and not self._t.is_alive():
-                break
-            time.sleep(0.02)
-        raise AssertionError(f"no line matching {pattern!r}; output:\n" + "\n".join(self.lines))
-
-    def count(self, pattern: str) -> int:
-        return sum(1 for ln in self.lines if re.search(pattern, ln))
-
-    def stop(self, sig: int = signal.SIGTERM) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-        rc = self.p.wait(timeout=HANG_S)
-        self._t.join(timeout=5)
-        return rc
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "firmware_py.cli.main", *args]
-
-
-def _config(tmp: Path, nodes: tuple[int, ...], stale_cycles: int = STALE_CYCLES) -> Path:
-    # the teo_shoulder motor of emulator_proc.py: the back-EMF stuck-encoder check runs too
-    motor = "gear_ratio = 160.0\nresistance_ohm = 0.6\nkb_Vs_rad = 0.0706"
-    joints = "\n".join(f"[[joints]]\nnode = {n}\n{motor}" for n in nodes)
-    model = Path(__file__).resolve().parents[2] / "firmware_py" / "configs"
-    p = tmp / "robot.toml"
-    p.write_text(
-        f'interface = "socketcan"\nchannel = "{CHANNEL}"\nrate_hz = {RATE}\n'
-        f'feedback_hz = {RATE}\nstatus_hz = 25.0\nstale_cycles = {stale_cycles}\nmode = "gravity"\n'
-        f"startup_timeout_s = {STARTUP_TIMEOUT_S}\n"
-        f'model = "{model / "six_joints_model.toml"}"\n'
-        "[limits]\nvelocity = 3.0\ncurrent = 5.0\nslew_A_per_s = 200.0\n" + joints + "\n"
-    )
-    return p
-
-
-def _emulator(tmp: Path, nodes: tuple[int, ...], q0: float = 1.0) -> tuple[Proc, Path]:
-    out = tmp / "emulator.json"
-    nodes_s = ",".join(str(n) for n in nodes)
-    args = [sys.executable, str(HERE / "emulator_proc.py"), CHANNEL, nodes_s, str(RATE)]
-    proc = Proc([*args, str(q0), str(out), str(WATCHDOG_MS)])
-    proc.wait_for("^ready")
-    return proc, out
-
-
-def _daemon(cfg: Path) -> Proc:
-    d = Proc(_cli("run", "--rt", "--config", str(cfg)))  # --rt: mlockall pre-faults memory
-    d.wait_for("all joints fresh, running")
-    return d
-
-
-def _drain(bus: can.BusABC, seconds: float) -> list[can.Message]:
-    out, end = [], time.monotonic() + seconds
-    while time.monotonic() < end:
-        m = bus.recv(0.05)
-        if m is not None:
-            out.append(m)
-    return out
-
-
-def _states(frames: list[can.Message]) -> dict[int, list[DriveState]]:
-    st: dict[int, list[DriveState]] = {}
-    for m in frames:
-        lay = CODEC.by_id.get(m.arbitration_id)
-        if lay is not None and lay.kind is FrameKind.STATUS:
-            v = CODEC.decode(m.arbitration_id, m.data).values
-            st.setdefault(lay.node, []).append(DriveState(int(v["state"])))
-    return st
+    vb.kill_leftovers()
 
 
 def test_sigkill_daemon_every_drive_times_out_within_watchdog_plus_2ms_and_brakes(

@@ -1,13 +1,17 @@
-"""The emulator as its own process for the two-process tests, reporting on its own step clock.
+"""The emulator as its own process for the vcan tests and the vcan bench, reporting on its own
+step clock.
 
 It runs ``EmulatorNode.run_realtime`` on a SocketCAN channel (the emulator's real-time mode, as
 ``firmware-py emulate`` does) and, on SIGTERM, writes a JSON report: every drive event with its
 sub-step, the sub-step of the last accepted setpoint, when EStop frames arrived, and (sub-step,
 q) samples, so the tests judge reactions in the emulator's sub-steps, not in wall time.
 SIGUSR1 injects a fault: every joint's encoder sticks and a hand drags joint 1 0.2 rad down
-at 0.4 rad/s peak (the back-EMF stuck-encoder check's case).
+at 0.4 rad/s peak (the back-EMF stuck-encoder check's case); SIGUSR2 ends it (the encoders
+work again, the hand lets go), so the bench can repeat it. The report also has the sub-steps of
+every setpoint received per node and the fault's onsets and e-stop arrivals with joint 1's q.
 
-usage: python emulator_proc.py CHANNEL NODES FEEDBACK_HZ Q0_RAD OUT_JSON [WATCHDOG_MS]
+usage: python -m firmware_py.sim.emulator_proc CHANNEL NODES FEEDBACK_HZ Q0_RAD OUT_JSON
+       [WATCHDOG_MS]
 """
 
 from __future__ import annotations
@@ -36,27 +40,44 @@ def main() -> int:
     sc = sc.replace_joint(q_init_rad=float(q0_s))
     bus = can.Bus(interface="socketcan", channel=channel)
     node = EmulatorNode(bus, sc, nodes=nodes)
-    estop_id = default_codec().frame_id(FrameKind.ESTOP)
+    codec = default_codec()
+    estop_id = codec.frame_id(FrameKind.ESTOP)
+    setpoint_ids = {codec.frame_id(FrameKind.SETPOINT, n): n for n in nodes}
     estop_rx: list[int] = []
+    estop_q: list[float] = []  # joint 1's true q when each e-stop frame arrived
+    setpoint_rx: dict[int, list[int]] = {n: [] for n in nodes}
     handle = node.handle
 
     def recording_handle(msg: can.Message, now: int | None = None) -> None:
+        at = node.substeps if now is None else now
         if msg.arbitration_id == estop_id:
-            estop_rx.append(node.substeps if now is None else now)
+            estop_rx.append(at)
+            estop_q.append(node.joint(nodes[0]).q)
+        elif (n := setpoint_ids.get(msg.arbitration_id)) is not None:
+            setpoint_rx[n].append(at)
         handle(msg, now)
 
     node.handle = recording_handle  # type: ignore[method-assign]
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
 
+    onsets: list[tuple[int, float]] = []  # (sub-step, joint 1's q) of each SIGUSR1
+
     def stuck_and_drag(signum: int, frame: object) -> None:  # runs in the main thread
         for n in nodes:
             node.stick_encoder(n)
         q = node.joint(nodes[0]).q
+        onsets.append((node.substeps, q))
         drag = SpringDrag(0.0, 0.94, q, q - 0.2, 300.0, 30.0, None)  # peak 0.4 rad/s
         node.set_hand(nodes[0], HandScript([drag]))
 
+    def unstick(signum: int, frame: object) -> None:
+        for n in nodes:
+            node.stick_encoder(n, False)
+        node.set_hand(nodes[0], None)
+
     signal.signal(signal.SIGUSR1, stuck_and_drag)
+    signal.signal(signal.SIGUSR2, unstick)
     samples: list[tuple[int, list[float]]] = []
 
     def sampler() -> None:
@@ -73,6 +94,9 @@ def main() -> int:
         "substep_hz": node.substep_hz,
         "substeps": node.substeps,
         "estop_rx": estop_rx,
+        "estop_q": estop_q,
+        "setpoint_rx": {str(n): s for n, s in setpoint_rx.items()},
+        "stuck_onsets": onsets,
         "samples": samples,
         "joints": [
             {
