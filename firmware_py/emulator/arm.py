@@ -218,6 +218,7 @@ class ArmPhysics:
         if n != arm.n:
             raise ValueError(f"{arm.source}: {arm.n} joint drives for a URDF with {n} joints")
         self.n = n
+        self._unit = np.ones(n)  # the friction factors without temperature (read only)
         self.model.gravity.linear = np.array([0.0, 0.0, -arm.gravity_m_s2])
         self.data = self.model.createData()
         self._base_inertia = [pin.Inertia(x) for x in self.model.inertias]
@@ -638,7 +639,7 @@ class ArmPhysics:
             kc = np.maximum(0.1, 1.0 - self.k_coulomb * dT)
             kv = np.maximum(0.1, 1.0 - self.k_viscous * dT)
         else:
-            kc = kv = np.ones(nj)
+            kc = kv = self._unit
         P = self._P
         S = self.S
         S[K.S_ACCIM] = 0.0

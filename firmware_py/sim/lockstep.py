@@ -137,34 +137,42 @@ class SimResult:
 
 
 class _Sampler:
+    """One row per cycle and joint, a tuple in TRACE_FIELDS order (one append per joint per
+    cycle: the arm's lock-step samples 6 joints every millisecond), split into one array per
+    field at the end."""
+
     def __init__(self, nodes: Sequence[int]) -> None:
         self.t: list[float] = []
-        self.rows: dict[int, dict[str, list[float]]] = {
-            n: {f: [] for f in TRACE_FIELDS} for n in nodes
-        }
+        self.rows: dict[int, list[tuple[float, ...]]] = {n: [] for n in nodes}
 
     def sample(self, t: float, loop: ControlLoop, emu: EmulatorNode) -> None:
         self.t.append(t)
         fb = loop.table.joints
+        cmd = loop.last_cmd
+        joint = emu.joint
         for n, r in self.rows.items():
-            j = emu.joint(n)
+            j = joint(n)
             f = fb[n]
-            r["q"].append(j.q)
-            r["qd"].append(j.qd)
-            r["q_fb"].append(f.q)
-            r["qd_fb"].append(f.qd)
-            r["i_meas"].append(f.current)
-            r["i_true"].append(j.current)
-            r["i_cmd"].append(loop.last_cmd[n])
-            r["temp"].append(j.temperature)
-            r["hand_torque"].append(j.hand_torque)
-            r["state"].append(float(j.drive.state))
+            r.append(
+                (
+                    j.q,
+                    j.qd,
+                    f.q,
+                    f.qd,
+                    f.current,
+                    j.current,
+                    cmd[n],
+                    j.temperature,
+                    j.hand_torque,
+                    float(j.drive.state),
+                )
+            )
 
     def result(self, rate_hz: float, loop: ControlLoop, emu: EmulatorNode, clock: str) -> SimResult:
-        joints = {
-            n: JointTrace(n, {k: np.asarray(v, float) for k, v in r.items()})
-            for n, r in self.rows.items()
-        }
+        joints = {}
+        for n, r in self.rows.items():
+            a = np.asarray(r, float).reshape(len(r), len(TRACE_FIELDS)).T.copy()
+            joints[n] = JointTrace(n, dict(zip(TRACE_FIELDS, a, strict=True)))
         return SimResult(rate_hz, np.asarray(self.t), joints, loop, emu, clock)
 
 
