@@ -156,14 +156,17 @@ def drain(bus: can.BusABC, seconds: float) -> list[can.Message]:
 
 
 def frames_after(
-    bus: can.BusABC, t0: float, enough: Callable[[list[can.Message]], bool]
+    bus: can.BusABC,
+    t0: float,
+    enough: Callable[[list[can.Message]], bool],
+    hang_s: float = HANG_S,
 ) -> list[can.Message]:
     """The frames the kernel stamped at or after ``t0`` (SocketCAN receive time, the guest's
     wall clock), read until ``enough`` says so: whatever the socket queued before is skipped
     however long its backlog is. A receive error (the interface went down under the socket)
-    is passed over. HANG_S only bounds a hang."""
+    is passed over. ``hang_s`` only bounds a hang."""
     out: list[can.Message] = []
-    end = time.monotonic() + HANG_S
+    end = time.monotonic() + hang_s
     while time.monotonic() < end and not enough(out):
         try:
             m = bus.recv(0.05)
@@ -216,6 +219,8 @@ def estops(frames: list[can.Message]) -> list[tuple[float, dict[str, float]]]:
 
 
 def stats(xs: list[float]) -> dict[str, float]:
+    if not xs:
+        return {"runs": 0, "median": math.nan, "worst": math.nan}
     return {"runs": len(xs), "median": statistics.median(xs), "worst": max(xs)}
 
 
@@ -359,6 +364,7 @@ class _Watchdog:
         self.last: dict[int, float] = {}
         self.timeout: dict[int, float] = {}
         self.k = 0
+        self.t_kill = math.inf  # set just before the SIGKILL
 
     def __call__(self, fs: list[can.Message]) -> bool:
         self.feed(fs[self.k :])
@@ -374,7 +380,9 @@ class _Watchdog:
                 self.last[lay.node] = m.timestamp
             elif lay.kind is FrameKind.STATUS:
                 v = CODEC.decode(m.arbitration_id, m.data).values
-                if DriveState(int(v["state"])) is DriveState.TIMEOUT:
+                # a TIMEOUT reported before the kill (the last run's drive, not yet cleared
+                # by the new daemon when the status was sampled) is not this run's
+                if DriveState(int(v["state"])) is DriveState.TIMEOUT and m.timestamp >= self.t_kill:
                     self.timeout[lay.node] = m.timestamp
 
 
@@ -387,6 +395,7 @@ def daemon_kill(tmp: Path, runs: int) -> dict[str, Any]:
     emu, out = start_emulator(tmp, nodes)
     cfg = config(tmp, nodes)
     bus_ms: list[float] = []
+    missed: list[str] = []
     enabled_before = 0
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
         for _ in range(runs):
@@ -397,11 +406,17 @@ def daemon_kill(tmp: Path, runs: int) -> dict[str, Any]:
             watch.feed(pre)  # the setpoints before the kill
             st = states(pre)
             enabled_before += all(st.get(n, [None])[-1] is DriveState.ENABLED for n in nodes)
-            t_kill = time.time()
+            t_kill = watch.t_kill = time.time()
             daemon.stop(signal.SIGKILL)
-            frames_after(bus, t_kill, watch)
+            after = frames_after(bus, t_kill, watch, hang_s=WATCHDOG_MS / 1e3 + 10.0)
             for n in nodes:
-                bus_ms.append(_ms(watch.timeout[n] - watch.last[n]))
+                if n in watch.timeout and n in watch.last:
+                    bus_ms.append(_ms(watch.timeout[n] - watch.last[n]))
+                else:  # said, never dropped: which drive, what the bus carried, the emulator
+                    missed.append(
+                        f"node {n}: {len(after)} frames after the kill, last setpoint "
+                        f"{n in watch.last}, emulator running {emu.p.poll() is None}"
+                    )
             time.sleep(0.6)  # the brake holds: sampled by the emulator
     emu.stop()
     rep = json.loads(out.read_text())
@@ -422,6 +437,7 @@ def daemon_kill(tmp: Path, runs: int) -> dict[str, Any]:
         "daemon_kill_enabled_before": enabled_before,
         "daemon_kill_watchdog_ms": WATCHDOG_MS,
         "daemon_kill_last_setpoint_to_timeout_status_ms": stats(bus_ms),
+        "daemon_kill_timeout_status_not_seen": missed,
         "daemon_kill_emulator_timeouts": len(waited),
         "daemon_kill_emulator_last_setpoint_to_timeout_ms": stats(waited),
         "daemon_kill_held_deg": stats(moved),
