@@ -1,7 +1,7 @@
 """Diagnosis on emulator data with one hidden effect, each simulated in the emulator's own
 physical form (stiction and a Stribeck curve, tooth-load friction, motor-angle cogging, grease
 thinning as the winding warms, churning past a speed knee, a lubricant film's drag, friction
-of lifting), run through the identification experiments in lock-step with the daemon. The base
+of lifting, the flexspline's ripple of the transmitted torque), run through the identification experiments in lock-step with the daemon. The base
 is offset, gravity, coulomb, viscous and inertia (a moving joint has inertia: the emulator's
 link is a real mass), less the hidden effect when it is one of them; the verdict must be the
 hidden effect; adding it and refitting with the project's fit must bring the held-out RMS down
@@ -59,6 +59,9 @@ def _scenario(hidden: str | None, name: str = "basic") -> Scenario:
             thermal_resistance_K_W=15.0,
         )  # grease viscosity falls by a few % per K; 1.5 %/K viscous, 1 %/K Coulomb
         return sc.with_effects(temperature={"k_coulomb_per_K": 0.01, "k_viscous_per_K": 0.015})
+    if hidden == "gear_ripple":  # a 5.4 % ripple of the transmitted torque (effects.md: up to
+        # ~10 %): the flexspline's two lobes, twice per wave-generator (motor) turn
+        return sc.with_effects(gear_ripple={"cos": 0.05, "sin": 0.02, "order": 2.0})
     return sc.with_effects(**{EMULATOR_NAME.get(hidden, hidden): True})
 
 
@@ -70,6 +73,9 @@ LOG_SPEEDS = (0.02, 0.04, 0.08, 0.15, 0.3, 0.6, 1.0)  # a friction curve's shape
 # both ways through the angle where gravity changes sign, slowly: the speed loop's transient
 # after the lifting friction's step (q̈ the estimate smooths) then spans little of the range
 LIFT_SPEEDS = (0.1, 0.2, 0.35, 0.5)
+# slow cruises over most of the range: the ripple's spatial line stays below the speed loop's
+# bandwidth (2·N cycles/rev at 0.3 rad/s is 9.5 Hz) and it is seen at every gravity load
+RIPPLE_SPEEDS = (0.15, 0.3)
 
 
 def _segments(hidden: str | None) -> list:
@@ -93,6 +99,10 @@ def _segments(hidden: str | None) -> list:
     if hidden == "viscous_sublinear":
         return speed_sweep(
             LOG_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.3, accel=4.0, cycles=1
+        )
+    if hidden == "gear_ripple":
+        return speed_sweep(
+            RIPPLE_SPEEDS, 0.0, RANGE, cruise_s=1.0, min_amplitude=0.8, accel=4.0, cycles=1
         )
     if hidden == "viscous_nonlinear":
         return speed_sweep(
@@ -141,6 +151,7 @@ HIDDEN = [
     "viscous_nonlinear",
     "viscous_sublinear",
     "against_gravity",
+    "gear_ripple",
 ]
 
 
