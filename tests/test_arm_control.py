@@ -108,6 +108,32 @@ def test_payload_command_bad_input_is_one_line_and_exit_2(args: list[str]) -> No
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize(
+    "args", [["--runs", "5:x"], ["--runs", "0.5"], ["--gears", "soft"], ["--observer-hz", "0"]]
+)
+def test_arm_margin_bad_input_is_one_line_and_exit_2(args: list[str]) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "firmware_py.cli.arm_margin", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stdout == ""
+
+
+def test_arm_margin_help_has_examples() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "firmware_py.cli.arm_margin", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0
+    assert "Examples:" in r.stdout and "--runs 120:11" in r.stdout
+
+
 @pytest.mark.slow
 def test_hold_drift_after_release_from_five_random_poses() -> None:
     worst, drifts = A.hold()
@@ -235,3 +261,76 @@ def test_fig14_session_compensation_takes_the_weight_off_the_hand(tmp_path: Path
     assert np.abs(i2).max() > 5.0  # the compensation current carries link 2 at horizontal
     path = A.plot_fig14(runs, tmp_path / "fig14.png", "test")
     assert path.stat().st_size > 10_000
+
+
+def test_the_impact_channel_is_the_sampled_momentum_observer() -> None:
+    """The monitor's filtered residual equals the generalized-momentum observer written as the
+    field writes it, r = K_O·(p − p(0) − Σ(τ + Cᵀq̇ − g + r)·Δt), p = (M(q) + N²Jm)·q̇ (Pinocchio's
+    Coriolis matrix, no q̈ anywhere), on a moving arm with an external torque step; both find it."""
+    import pinocchio as pin
+
+    from firmware_py.control.arm import CollisionMonitor
+    from firmware_py.model.arm import make_dynamics
+
+    arm = A.arm_scenario()
+    dyn = make_dynamics(arm.urdf, "pinocchio")
+    b = np.array([j.joint.gear_ratio**2 * j.joint.rotor_inertia_kgm2 for j in arm.joints])
+    rate, n = 1000.0, arm.n
+    dt = 1.0 / rate
+    cfg = CollisionConfig(compliant_gears=True, noise_A=(1e9,))
+    mon = CollisionMonitor(cfg, tuple(range(1, n + 1)), rate)
+    assert mon.a_fast == pytest.approx(1.0 - math.exp(-2.0 * math.pi * cfg.observer_hz * dt))
+    k_o = mon.a_fast / dt  # the observer gain of the sampled filter
+    t = np.arange(0.0, 1.2, dt)
+    w = 2.0 * math.pi * np.array([0.3, 0.4, 0.5, 0.35, 0.45, 0.3])
+    q = 0.5 * np.sin(np.outer(t, w))
+    qd = 0.5 * w * np.cos(np.outer(t, w))
+    qdd = -0.5 * w**2 * np.sin(np.outer(t, w))
+    ext = np.zeros(n)
+    ext[1], ext[3] = 5.0, -1.0  # N·m on joints 2 and 4 from t = 0.6 s
+    p0 = integral = None
+    r_mo = np.zeros(n)
+    worst = 0.0
+    for k in range(1, len(t)):
+        tau_ext = ext if t[k] >= 0.6 else np.zeros(n)
+        # the motor torque that makes the arm move so under that external torque
+        tau_m = dyn.rnea(q[k], qd[k], qdd[k]) + b * qdd[k] - tau_ext
+        # the monitor: model torque of the observed motion (velocity step) minus the motor's
+        qdd_seen = (qd[k] - qd[k - 1]) * rate
+        tau_model = dyn.rnea(q[k], qd[k], qdd_seen) + b * qdd_seen
+        mon.update(t[k], k, tau_model - tau_m, qd[k], np.zeros(n))
+        # the observer in its momentum form
+        m = dyn.mass_matrix(q[k]) + np.diag(b)
+        c = pin.computeCoriolisMatrix(dyn.model, dyn.data, q[k], qd[k])
+        p = m @ qd[k]
+        beta = dyn.gravity(q[k]) - c.T @ qd[k]
+        if p0 is None:
+            p0, integral = p.copy(), np.zeros(n)
+            r_mo = mon.r_fast.copy()  # both start from the first residual
+            continue
+        integral += (tau_m - beta + r_mo) * dt
+        r_mo = k_o * (p - p0 - integral)
+        if k > 100:  # past the start, where each begins from its own first sample
+            worst = max(worst, float(np.abs(r_mo - mon.r_fast).max()))
+    assert worst < 0.02 * abs(ext[1]), worst  # the same signal, to the discretisation
+    assert mon.r_fast[1] == pytest.approx(5.0, abs=0.05)
+    assert mon.r_fast[3] == pytest.approx(-1.0, abs=0.05)
+    assert np.abs(mon.r_fast[[0, 2, 4, 5]]).max() < 0.05
+
+
+# a short guiding run (~25 CPU s): its trajectory differs from the 10-minute one's (it depends
+# on the duration); the 300 Hz monitor that the 30 Hz observer replaced reached 0.87 of its
+# threshold on it (joint 1's impact channel), the observer 0.60
+SHORT_S, SHORT_SEED, SHORT_MARGIN = 45.0, 11, 0.75
+
+
+@pytest.mark.slow
+def test_compliant_gears_short_guiding_run_keeps_its_margin() -> None:
+    """Compliant gears, a short run of random guiding: no false alarm, and no channel of any
+    joint beyond SHORT_MARGIN of its threshold (the margin the observer bought)."""
+    out = A.guiding(SHORT_S, _compliant(), seed=SHORT_SEED)
+    assert out["run"].controller.monitor.config.compliant_gears
+    assert out["false_alarms"] == 0, out["events"][:3]
+    worst = max(out["impact_ratio"] + out["load_ratio"])
+    assert worst < SHORT_MARGIN, (out["impact_ratio"], out["load_ratio"])
+    assert out["peak_hand_Nm"][2] > 1.0

@@ -11,23 +11,35 @@ current the model says the observed motion needs,
     r_k = I_meas,k − ([M(q) + N²Jm]·q̈ + C(q,q̇)q̇ + g(q))_k / (Kt·N)_k − I_friction,k(q̇_k),
 
 i.e. an external torque estimate in motor amperes (q̈ from the drive's velocity, differenced).
-An impact channel (r low-passed at ``fast_hz`` minus its ``base_s`` average: a band that a
-guiding hand, which changes its push over tenths of a second, hardly reaches) catches a
-collision; the load channel (the ``slow_s`` average) catches a sustained unexplained load such
-as an unannounced payload. Each threshold is ``n_sigma × noise`` plus ``speed_A_per_rad_s × |q̇|``
-(friction and velocity errors grow with speed); the slow one also allows ``guide_A`` for the
-hand that guides the arm.
+Filtered at a first-order K_O this is the generalized-momentum observer (De Luca & Mattone
+2003; Haddadin et al. 2017), r = K_O·(p − p(0) − ∫(τ_m − τ_f + Cᵀq̇ − g + r) dt) with
+p = M̄(q)q̇, sampled: p_k − p_{k−1} = M̄_k·Δq̇_k + ΔM̄_k·q̇, and ΔM̄·q̇ − Cᵀq̇·Δt = C q̇·Δt, so
+its integrand per cycle is this residual times Δt and it needs the velocity step Δq̇, never a
+q̈ estimate on its own (a test holds the two forms together). An impact channel (the observer
+at ``fast_hz`` minus its ``base_s`` average: a band that a guiding hand, which changes its
+push over tenths of a second, hardly reaches) catches a collision; the load channel (the
+observer at 1/``slow_s``) catches a sustained unexplained load such as an unannounced
+payload. Each threshold is ``n_sigma × noise`` plus ``speed_A_per_rad_s × |q̇|`` (friction and
+velocity errors grow with speed); the slow one also allows ``guide_A`` for the hand that
+guides the arm.
 
 The encoders sit on the motors. Through a compliant gear (``compliant_gears``; every harmonic
-drive winds up and has some lost motion), a motor-side torque the model gets wrong — the
-friction and velocity errors the speed term allows for, a friction step as the motor reverses,
-the gear's flank change — first accelerates the rotor alone (N²Jm), for the part of a gear
-period before the spring passes it on; the residual's M̄(q)·q̈_motor (M̄ = M + N²Jm) reads
-that as the whole arm moving, M̄·(N²Jm)⁻¹ times too large, and couples it into the other
-joints through M's off-diagonal terms. So on compliant gears the impact channel's model-error
-allowance is |M̄(q)|·(N²Jm)⁻¹ (element-wise absolute, refreshed with the noise floor) applied
-to the rigid one (as torques). The noise floor (the encoders' q̈ noise, already scaled by
-M̄_kk) and the load channel (0.3 s, far below the gear's mode) stay as they are.
+drive winds up and has some lost motion) the residual is the external torque minus M(q)·δ̈,
+δ the gear's deflection (motor − link): a motor-side torque the model gets wrong — the
+friction and velocity errors the speed term allows for, a friction step as the motor
+reverses — first accelerates the rotor alone (N²Jm), for the part of a gear period before the
+spring passes it on; the residual reads that as the whole arm moving, M̄·(N²Jm)⁻¹ times too
+large, and couples it into the other joints through M's off-diagonal terms; after it, and
+at every flank change of the lost motion, the gear rings at its mode. So on compliant gears
+(1) the impact channel's observer gain is ``observer_hz`` (30 Hz), below the gears' mode
+(50–60 Hz here): a first-order observer can never exceed the peak of a burst it filters, and
+shrinks one that lasts a quarter gear period and the ringing after it — the rigid arm's
+300 Hz passed both whole; and (2) its model-error allowance is |M̄(q)|·(N²Jm)⁻¹
+(element-wise absolute, refreshed with the noise floor) applied to the rigid one (as
+torques), the peak of the rotor-alone burst. The noise floor is learned through the same
+filters; the load channel (0.3 s, far below the gear's mode) stays as it is. Nothing of the
+gear's stiffness or backlash is in the monitor. With rigid gears the monitor is the 300 Hz
+one, unchanged.
 
 When a channel passes its threshold the controller switches to
 ``gravity`` mode in that same cycle and, for ``stop_s``, adds a damping current
@@ -73,6 +85,8 @@ class CollisionConfig:
     settle_s: float = 0.5  # after the drives enable (brake released, currents slewed in);
     # the noise floor is measured over its second half, the arm at rest
     compliant_gears: bool = False  # harmonic drives with wind-up and lost motion (see below)
+    observer_hz: float = 30.0  # compliant gears: the impact channel's observer gain K_O/2π,
+    # below the gears' lowest mode (√(k/N²Jm) = 50 Hz for k = 4e4 N·m/rad, N²Jm = 0.4 kg·m²)
 
     def per_joint(self, values: tuple[float, ...], n: int) -> np.ndarray:
         if len(values) == 1:
@@ -120,7 +134,8 @@ class CollisionMonitor:
         self.qdd_noise = np.zeros(n)  # rad/s², learned over the settle period
         self._learn: list[np.ndarray] = []
         self.guide = c.per_joint(c.guide_A, n)
-        self.a_fast = 1.0 - math.exp(-2.0 * math.pi * c.fast_hz / self.rate_hz)
+        fast_hz = c.observer_hz if c.compliant_gears else c.fast_hz
+        self.a_fast = 1.0 - math.exp(-2.0 * math.pi * fast_hz / self.rate_hz)
         self.a_slow = 1.0 - math.exp(-1.0 / (c.slow_s * self.rate_hz))
         self.a_base = 1.0 - math.exp(-1.0 / (c.base_s * self.rate_hz))
         self.r_base = np.zeros(n)
@@ -131,6 +146,8 @@ class CollisionMonitor:
         self.latched = False  # reported; re-armed once every residual is under half threshold
         self.amplify: np.ndarray | None = None  # compliant gears: |M̄|·B⁻¹ in A per A
         self.events: list[CollisionEvent] = []
+        # the largest |channel| / threshold seen per joint since the start (impact, load)
+        self.peak_ratio = np.zeros((2, n))
 
     def learn(self, r: np.ndarray) -> None:
         """One residual of the settle period's second half: the impact channel's noise."""
@@ -199,6 +216,8 @@ class CollisionMonitor:
         slow_ready = self.primed > c.slow_s * self.rate_hz
         over_fast = np.abs(fast) / th_fast
         over_slow = np.abs(self.r_slow) / th_slow if slow_ready else np.zeros_like(fast)
+        np.maximum(self.peak_ratio[0], over_fast, out=self.peak_ratio[0])
+        np.maximum(self.peak_ratio[1], over_slow, out=self.peak_ratio[1])
         worst = max(float(over_fast.max()), float(over_slow.max()))
         if self.latched:
             self.latched = worst > 0.5

@@ -321,18 +321,23 @@ def guiding(
     seconds: float = 600.0,
     arm: ArmScenario | None = None,
     collision_config: CollisionConfig | None = None,
+    seed: int = 11,
 ) -> dict[str, Any]:
-    """Hand-guiding of every joint in zfzg for ``seconds``: how many collision reports."""
+    """Hand-guiding of every joint in zfzg for ``seconds``: how many collision reports, and
+    the largest |channel| / threshold per joint (impact, load) — the margin of that run."""
     a = arm or arm_scenario()
     ctl = arm_controller(a, Mode.ZFZG, collision=collision_config)
-    run = run_arm(a, ctl, seconds, guiding_hands(a, seconds))
+    run = run_arm(a, ctl, seconds, guiding_hands(a, seconds, seed))
     peak = {n: float(np.abs(run.result.joint(n).hand_torque).max()) for n in run.result.joints}
+    mon = ctl.monitor
     return {
         "false_alarms": len(ctl.collisions),
         "events": list(ctl.collisions),
         "run": run,
         "peak_hand_Nm": peak,
         "seconds": seconds,
+        "impact_ratio": [] if mon is None else [float(x) for x in mon.peak_ratio[0]],
+        "load_ratio": [] if mon is None else [float(x) for x in mon.peak_ratio[1]],
     }
 
 
