@@ -62,6 +62,44 @@ def _deepcopy_bytearray(x: bytearray, memo: dict[int, object]) -> bytearray:
 # gives (exact type only: subclasses keep the generic path).
 copy._deepcopy_dispatch.setdefault(bytearray, _deepcopy_bytearray)  # type: ignore[attr-defined]
 
+_ATOMIC_CHANNEL = (str, int, type(None))
+_new_object = object.__new__
+
+
+def _deepcopy_message(m: can.Message, memo: dict[int, object]) -> can.Message:
+    """``Message.__deepcopy__`` without its two nested deep copies and keyword constructor:
+    the same slots, the payload a fresh bytearray (what the constructor keeps of one). Frames
+    the constructor would change (remote, no dlc, a payload not a bytearray, a channel that
+    is a sequence) take python-can's own path."""
+    data = m.data
+    if (
+        type(data) is not bytearray
+        or m.is_remote_frame
+        or m.dlc is None
+        or type(m.channel) not in _ATOMIC_CHANNEL
+    ):
+        return m.__deepcopy__(memo)
+    y = _new_object(can.Message)
+    y.timestamp = m.timestamp
+    y.arbitration_id = m.arbitration_id
+    y.is_extended_id = m.is_extended_id
+    y.is_remote_frame = False
+    y.is_error_frame = m.is_error_frame
+    y.channel = m.channel
+    y.is_fd = m.is_fd
+    y.is_rx = m.is_rx
+    y.bitrate_switch = m.bitrate_switch
+    y.error_state_indicator = m.error_state_indicator
+    y.data = bytearray(data)
+    y.dlc = m.dlc
+    return y
+
+
+# the virtual bus' deep copy of each frame it delivers, ~5 µs of python-can's generic path per
+# frame (two nested deepcopy calls with their memo, then the keyword constructor); 1.5 µs here.
+# Exact type only: a subclass of Message keeps its own __deepcopy__.
+copy._deepcopy_dispatch.setdefault(can.Message, _deepcopy_message)  # type: ignore[attr-defined]
+
 OnCycle = Callable[[int, float, ControlLoop, EmulatorNode], bool | None]
 Hand = HandScript | Mapping[int, HandScript] | None
 
@@ -99,34 +137,42 @@ class SimResult:
 
 
 class _Sampler:
+    """One row per cycle and joint, a tuple in TRACE_FIELDS order (one append per joint per
+    cycle: the arm's lock-step samples 6 joints every millisecond), split into one array per
+    field at the end."""
+
     def __init__(self, nodes: Sequence[int]) -> None:
         self.t: list[float] = []
-        self.rows: dict[int, dict[str, list[float]]] = {
-            n: {f: [] for f in TRACE_FIELDS} for n in nodes
-        }
+        self.rows: dict[int, list[tuple[float, ...]]] = {n: [] for n in nodes}
 
     def sample(self, t: float, loop: ControlLoop, emu: EmulatorNode) -> None:
         self.t.append(t)
         fb = loop.table.joints
+        cmd = loop.last_cmd
+        joint = emu.joint
         for n, r in self.rows.items():
-            j = emu.joint(n)
+            j = joint(n)
             f = fb[n]
-            r["q"].append(j.q)
-            r["qd"].append(j.qd)
-            r["q_fb"].append(f.q)
-            r["qd_fb"].append(f.qd)
-            r["i_meas"].append(f.current)
-            r["i_true"].append(j.current)
-            r["i_cmd"].append(loop.last_cmd[n])
-            r["temp"].append(j.temperature)
-            r["hand_torque"].append(j.hand_torque)
-            r["state"].append(float(j.drive.state))
+            r.append(
+                (
+                    j.q,
+                    j.qd,
+                    f.q,
+                    f.qd,
+                    f.current,
+                    j.current,
+                    cmd[n],
+                    j.temperature,
+                    j.hand_torque,
+                    float(j.drive.state),
+                )
+            )
 
     def result(self, rate_hz: float, loop: ControlLoop, emu: EmulatorNode, clock: str) -> SimResult:
-        joints = {
-            n: JointTrace(n, {k: np.asarray(v, float) for k, v in r.items()})
-            for n, r in self.rows.items()
-        }
+        joints = {}
+        for n, r in self.rows.items():
+            a = np.asarray(r, float).reshape(len(r), len(TRACE_FIELDS)).T.copy()
+            joints[n] = JointTrace(n, dict(zip(TRACE_FIELDS, a, strict=True)))
         return SimResult(rate_hz, np.asarray(self.t), joints, loop, emu, clock)
 
 
