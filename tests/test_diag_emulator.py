@@ -1,11 +1,11 @@
-"""Diagnosis on emulator data with one hidden effect, each simulated in the emulator's own
-physical form (stiction and a Stribeck curve, tooth-load friction, motor-angle cogging, grease
-thinning as the winding warms, churning past a speed knee, a lubricant film's drag, friction
-of lifting, the flexspline's ripple of the transmitted torque), run through the identification experiments in lock-step with the daemon. The base
-is offset, gravity, coulomb, viscous and inertia (a moving joint has inertia: the emulator's
-link is a real mass), less the hidden effect when it is one of them; the verdict must be the
-hidden effect; adding it and refitting with the project's fit must bring the held-out RMS down
-by half and to the noise floor, with nothing left to add.
+"""Diagnosis on emulator data with one hidden effect, each simulated in the emulator's own physical
+form (stiction and a Stribeck curve, tooth-load friction, motor-angle cogging, grease thinning as
+the winding warms, churning past a speed knee, a lubricant film's drag, friction of lifting, the
+flexspline's ripple of the transmitted torque), run through the identification experiments in
+lock-step with the daemon. The base is offset, gravity, coulomb, viscous and inertia (a moving joint
+has inertia: the emulator's link is a real mass), less the hidden effect when it is one of them; the
+verdict must be the hidden effect; adding it and refitting with the project's fit must bring the
+held-out RMS down by half and to the noise floor, with nothing left to add.
 
 Choices of the data, all physical:
 - The Hall sensor noise is 30 mA per 10 kHz sub-step, as real sensors have (tens of mA), not the
