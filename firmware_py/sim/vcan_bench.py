@@ -232,6 +232,30 @@ def _clear_frame(source: int) -> can.Message:
     return can.Message(arbitration_id=ESTOP_ID, data=[2, 1, source, 0], is_extended_id=False)
 
 
+def operator_clear(path: Path, daemon: Proc, after: int) -> None:
+    """The operator's deliberate reset through the daemon's control socket; returns once the
+    daemon runs again (its line after ``after``)."""
+    _request_clear(path)
+    daemon.wait_for("all joints fresh, running", after=after)
+
+
+def clear_to_current_ms(bus: can.BusABC, path: Path, daemon: Proc, after: int) -> float:
+    """``operator_clear``, timed: ms from the request to the first current setpoint on the bus."""
+    t_op = time.time()
+    _request_clear(path)
+    fs = frames_after(bus, t_op, lambda fs: SetpointMode.CURRENT in modes(fs))
+    ms = _ms(next(t for t, _, m in setpoints(fs) if m == SetpointMode.CURRENT) - t_op)
+    daemon.wait_for("all joints fresh, running", after=after)
+    return ms
+
+
+def _request_clear(path: Path) -> None:
+    from firmware_py.protocol.control_socket import request
+
+    reply = request(path, "clear", timeout=HANG_S)
+    assert reply.startswith("ok e-stop cleared"), reply
+
+
 def _ms(s: float) -> float:
     return s * 1e3
 
@@ -242,7 +266,7 @@ def bus_clear(tmp: Path, runs: int) -> dict[str, Any]:
     daemon must keep sending disable (100 setpoints judged, stamped after the clear frames);
     then the operator's clear through the socket resumes current."""
     from firmware_py.cli.estop import estop_message
-    from firmware_py.protocol.control_socket import request, socket_path
+    from firmware_py.protocol.control_socket import socket_path
 
     emu, _ = start_emulator(tmp, (1,))
     daemon = start_daemon(config(tmp, (1,)))
@@ -261,14 +285,7 @@ def bus_clear(tmp: Path, runs: int) -> dict[str, Any]:
             released += any(mode == SetpointMode.CURRENT for _, _, mode in sps)
             judged.append(len(sps))
             first_sp.append(_ms(sps[0][0] - t_clear))
-            t_op = time.time()
-            reply = request(path, "clear", timeout=HANG_S)
-            assert reply.startswith("ok e-stop cleared"), reply
-            fs = frames_after(bus, t_op, lambda fs: SetpointMode.CURRENT in modes(fs))
-            resume.append(
-                _ms(next(t for t, _, m in setpoints(fs) if m == SetpointMode.CURRENT) - t_op)
-            )
-            daemon.wait_for("all joints fresh, running", after=before)
+            resume.append(clear_to_current_ms(bus, path, daemon, before))
     rc = daemon.stop()
     emu.stop()
     return {
@@ -285,7 +302,7 @@ def interface_down(tmp: Path, runs: int) -> dict[str, Any]:
     """Per run a fresh daemon: vcan0 down for 0.5 s after the BUS FAULT line, up again; the
     daemon's first frames after the link is back (disable setpoints, the BUS_FAULT e-stop),
     no current until the operator's clear; then down again and SIGTERM: exit 5, socket gone."""
-    from firmware_py.protocol.control_socket import request, socket_path
+    from firmware_py.protocol.control_socket import socket_path
 
     emu, _ = start_emulator(tmp, (1,))
     cfg = config(tmp, (1,))
@@ -322,14 +339,7 @@ def interface_down(tmp: Path, runs: int) -> dict[str, Any]:
                 _ms(next(t for t, e in estops(fs) if e["reason"] == EStopReason.BUS_FAULT) - t_up)
             )
             current_before_clear += any(m == SetpointMode.CURRENT for m in modes(fs))
-            t_op = time.time()
-            reply = request(path, "clear", timeout=HANG_S)
-            assert reply.startswith("ok e-stop cleared"), reply
-            fs = frames_after(bus, t_op, lambda fs: SetpointMode.CURRENT in modes(fs))
-            resume.append(
-                _ms(next(t for t, _, m in setpoints(fs) if m == SetpointMode.CURRENT) - t_op)
-            )
-            daemon.wait_for("all joints fresh, running", after=before)
+            resume.append(clear_to_current_ms(bus, path, daemon, before))
             lines += daemon.count("BUS FAULT", after=before)
             again = len(daemon.lines)
             ip_link("down")  # and the daemon ends while it is down
@@ -449,7 +459,7 @@ def feedback_loss(tmp: Path, runs: int) -> dict[str, Any]:
     """One daemon (stale limit 60 cycles); per run an emulator is started, the operator clears
     (after the first), and the emulator is SIGKILLed: FEEDBACK_LOSS at stale + 1 of the
     daemon's cycles; kernel stamps: the drive's last feedback frame → the daemon's e-stop."""
-    from firmware_py.protocol.control_socket import request, socket_path
+    from firmware_py.protocol.control_socket import socket_path
 
     cfg = config(tmp, (1,), STALE_CYCLES_LOSS)
     path = socket_path("socketcan", CHANNEL, create=False)
@@ -470,9 +480,7 @@ def feedback_loss(tmp: Path, runs: int) -> dict[str, Any]:
                 daemon = start_daemon(cfg)
             else:
                 before = len(daemon.lines)
-                reply = request(path, "clear", timeout=HANG_S)
-                assert reply.startswith("ok e-stop cleared"), reply
-                daemon.wait_for("all joints fresh, running", after=before)
+                operator_clear(path, daemon, before)
             before = len(daemon.lines)
             t_run = time.time()  # frames from before (the last run's e-stops) are not judged
             pre = [f for f in drain(bus, 0.5) if f.timestamp >= t_run]
@@ -506,7 +514,7 @@ def stuck_encoder(tmp: Path, runs: int) -> dict[str, Any]:
     signal → the ENCODER_STUCK e-stop frame; the emulator's clock: the onset → the e-stop
     frame's arrival, and how far the joint moved from the frozen reading by then. SIGUSR2
     ends the fault, the operator clears, the next run starts."""
-    from firmware_py.protocol.control_socket import request, socket_path
+    from firmware_py.protocol.control_socket import socket_path
 
     emu, out = start_emulator(tmp, (1,))
     daemon = start_daemon(config(tmp, (1,)))
@@ -529,9 +537,7 @@ def stuck_encoder(tmp: Path, runs: int) -> dict[str, Any]:
             bus_ms.append(_ms(t_e - t_sig))
             emu.p.send_signal(signal.SIGUSR2)
             time.sleep(0.3)
-            reply = request(path, "clear", timeout=HANG_S)
-            assert reply.startswith("ok e-stop cleared"), reply
-            daemon.wait_for("all joints fresh, running", after=before)
+            operator_clear(path, daemon, before)
     rc = daemon.stop()
     emu.stop()
     rep = json.loads(out.read_text())
@@ -593,7 +599,7 @@ def estop(tmp: Path, runs: int) -> dict[str, Any]:
     kernel stamps: the frame → each drive's ESTOP status (sent at once on the change); the
     emulator's clock: the frame's arrival → the drive's latch. The operator's clear resumes."""
     from firmware_py.cli.estop import estop_message
-    from firmware_py.protocol.control_socket import request, socket_path
+    from firmware_py.protocol.control_socket import socket_path
 
     nodes = (1, 2)
     emu, out = start_emulator(tmp, nodes)
@@ -620,9 +626,7 @@ def estop(tmp: Path, runs: int) -> dict[str, Any]:
                 )
                 bus_ms.append(_ms(t - t_e))
             daemon.wait_for("e-stop heard from source 254", after=before)
-            reply = request(path, "clear", timeout=HANG_S)
-            assert reply.startswith("ok e-stop cleared"), reply
-            daemon.wait_for("all joints fresh, running", after=before)
+            operator_clear(path, daemon, before)
     rc = daemon.stop()
     emu.stop()
     rep = json.loads(out.read_text())
