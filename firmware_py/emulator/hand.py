@@ -8,7 +8,9 @@ end, then lets go: that is how a person drags a joint and releases it.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import math
+from bisect import bisect_right
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,15 +77,54 @@ class SpringDrag:
 Segment = Push | SpringDrag
 
 
+def _window(s: Segment) -> tuple[float, float] | None:
+    """[start, end) outside which the segment's torque is exactly 0.0; None: not known."""
+    if type(s) is SpringDrag:
+        w = (s.t0, math.inf if s.release_t is None else s.release_t)
+    elif type(s) is Push:
+        w = (s.t0, s.t0 + s.duration)
+    else:
+        return None
+    return None if math.isnan(w[0]) or math.isnan(w[1]) else w
+
+
+def _active_index(
+    segments: Sequence[Segment],
+) -> tuple[list[float], list[tuple[Segment, ...]]]:
+    """The segments' window bounds, sorted, and per interval between them the segments that
+    can act there, in script order: a guiding script of 600 s has ~130 segments per joint, of
+    which one acts at a time, and the arm asks every joint's torque every cycle."""
+    windows = [_window(s) for s in segments]
+    bounds = sorted({b for w in windows if w is not None for b in w if math.isfinite(b)})
+    active: list[tuple[Segment, ...]] = []
+    for i in range(len(bounds) + 1):
+        # the interval bisect_right gives i for: [bounds[i-1], bounds[i]); below bounds[0]
+        lo = bounds[i - 1] if i else -math.inf
+        active.append(
+            tuple(
+                s for s, w in zip(segments, windows, strict=True) if w is None or w[0] <= lo < w[1]
+            )
+        )
+    return bounds, active
+
+
 class HandScript:
     """The sum of its segments; zero outside all of them."""
 
     def __init__(self, segments: Iterable[Segment]) -> None:
-        self.segments: tuple[Segment, ...] = tuple(segments)
+        self._segments: tuple[Segment, ...] = tuple(segments)
+        self._bounds, self._active = _active_index(self._segments)
+
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        return self._segments
 
     def torque(self, t: float, q: float, qd: float) -> float:
+        """The segments that act at t summed in script order: the others give exactly 0.0, and
+        adding 0.0 to a sum that starts at 0.0 changes nothing, so the sum is the full one."""
+        segs = self._active[bisect_right(self._bounds, t)] if t == t else self._segments
         total = 0.0
-        for s in self.segments:
+        for s in segs:
             total += s.torque(t, q, qd)
         return total
 
