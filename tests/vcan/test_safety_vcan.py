@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -39,6 +40,12 @@ BASE = ["--interface", "socketcan", "--channel", CHANNEL]
 
 
 _modes, _frames_after = vb.modes, vb.frames_after
+
+
+def _can_utils_or_skip(tool: str) -> None:
+    """CI installs can-utils; a developer's machine may not have it: a skip that says so."""
+    if shutil.which(tool) is None:
+        pytest.skip(f"can-utils' {tool} not found (apt-get install -y can-utils)")
 
 
 def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> None:
@@ -231,6 +238,7 @@ def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
     kernel's drop count (SO_MEMINFO) in its report. A 5,000-frame burst from cangen (as fast
     as it sends) overflowed the default buffer and was lost without a word; now every frame
     is in the file, the setpoints the daemon sent too, and the report says 0 drops."""
+    _can_utils_or_skip("cangen")
     _quiet_bus_or_fail()
     emu, _ = _emulator(tmp_path, (1,))
     rec = tmp_path / "burst.blf"
