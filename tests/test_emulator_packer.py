@@ -81,3 +81,36 @@ def test_packer_clamps_out_of_range_and_nan_instead_of_raising() -> None:
     assert p.pack(math.nan, math.nan, math.nan) == zero
     decoded = CODEC.decode(p.frame_id, p.pack(0.123, -4.5, 7)).values
     assert decoded["position"] == 0.123 and decoded["velocity"] == -4.5
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.integers(0, 0x7FF),
+    st.binary(min_size=0, max_size=64),
+    st.floats(0.0, 1e6),
+    st.booleans(),
+)
+def test_frame_has_the_slots_the_message_constructor_gives(
+    aid: int, data: bytes, ts: float, fd: bool
+) -> None:
+    """The emulator's frames are built slot by slot: every slot as python-can's keyword
+    constructor sets it, the payload a bytearray of its own."""
+    import can
+
+    from firmware_py.emulator.joint import frame
+
+    got = frame(aid, data, ts, fd)
+    want = can.Message(
+        arbitration_id=aid,
+        is_extended_id=False,
+        is_fd=fd,
+        bitrate_switch=fd,
+        data=data,
+        timestamp=ts,
+    )
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    assert len(slots) == 12
+    for s in slots:
+        assert type(getattr(got, s)) is type(getattr(want, s)), s
+        assert getattr(got, s) == getattr(want, s), s
+    assert got.data is not data

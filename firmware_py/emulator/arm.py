@@ -259,6 +259,8 @@ class ArmPhysics:
         self._rth = np.array([p.thermal_resistance_K_W for p in P])
         self._cap = np.array([p.heat_capacity_J_K for p in P])
         self._lower = np.tril_indices(n, -1)  # crba fills the upper triangle of M
+        self._flags_key: tuple[bool, ...] = ()
+        self._flags = np.zeros(0, np.int64)
         self.model.armature = np.zeros(n)  # the rotors are the kernel's (N²·Jm per joint)
         # state: the kernel's matrix, one row per quantity (q, qd, ... are views of its rows)
         import firmware_py.emulator.arm_kernel as K
@@ -291,6 +293,8 @@ class ArmPhysics:
         self.hand_torque = np.zeros(n)
         self.hand_peak = np.zeros(n)
         self.obstacles = list(arm.obstacles)
+        # what _obstacle_terms gives without obstacles (read only: the kernel loops over none)
+        self._no_obstacle = (np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0))
         self._obstacle_frames = [self.model.getFrameId(o.link) for o in self.obstacles]
         for o, fid in zip(self.obstacles, self._obstacle_frames, strict=True):
             if fid >= len(self.model.frames):
@@ -485,6 +489,20 @@ class ArmPhysics:
         if fn is None:
             self.hand_torque[k] = 0.0
 
+    def trace_lists(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
+        """q, q̇, i, temperature and hand torque of every joint as Python floats: what each
+        ``ArmJointView`` gives one at a time (float of the same element), for a per-cycle
+        trace of all joints in five reads."""
+        K = self._K
+        S = self.S
+        return (
+            S[K.S_Q].tolist(),
+            S[K.S_V].tolist(),
+            S[K.S_I].tolist(),
+            self.temperature.tolist(),
+            self.hand_torque.tolist(),
+        )
+
     def take_mean_current(self, k: int) -> float:
         if self.acc_n[k] == 0:
             return float(self.i_meas[k])
@@ -586,6 +604,8 @@ class ArmPhysics:
         """Per obstacle: the row n·J (depth rate per joint rate), the depth, k and c now."""
         pin = self._pin
         model, data = self.model, self.data
+        if not self.obstacles:  # the common case: the same four empty arrays every chunk
+            return self._no_obstacle
         active = [(o, f) for o, f in zip(self.obstacles, self._obstacle_frames, strict=True)]
         active = [(o, f) for o, f in active if t >= o.t0]
         m = len(active)
@@ -618,8 +638,7 @@ class ArmPhysics:
         """n sub-steps; ``bridge``, ``i_cmd``, ``brake`` are per joint, constant over them."""
         if n <= 0:
             return
-        import firmware_py.emulator.arm_kernel as K
-
+        K = self._K
         pin = self._pin
         model, data = self.model, self.data
         dt = self.dt
@@ -650,20 +669,21 @@ class ArmPhysics:
             s = self.hall_sigma[k]
             if s > 0:
                 noise[:, k] = self._standard_normal(k, n) * s
-        flags = np.array(
-            [
-                self.load_on,
-                self.ripple_on,
-                self.lift_on,
-                self.hs_on,
-                self.nv_on,
-                self.curve_on,
-                self.cogging_on,
-                bool(self.comp.any()),
-                self.film_on,
-            ],
-            dtype=np.int64,
+        key = (
+            self.load_on,
+            self.ripple_on,
+            self.lift_on,
+            self.hs_on,
+            self.nv_on,
+            self.curve_on,
+            self.cogging_on,
+            bool(self.comp.any()),
+            self.film_on,
         )
+        if key != self._flags_key:  # the kernel's switches, made again only when they change
+            self._flags_key = key
+            self._flags = np.array(key, dtype=np.int64)
+        flags = self._flags
         bridge_a = np.asarray(bridge, dtype=np.int64)
         icmd_a = np.asarray(i_cmd, dtype=float)
         brake_a = np.asarray(brake, dtype=np.bool_)

@@ -29,6 +29,29 @@ STATUS_SIGNALS = (
 )
 
 
+_new_message = object.__new__
+
+
+def frame(aid: int, data: bytes, timestamp: float, fd: bool = False) -> can.Message:
+    """``can.Message(arbitration_id=aid, is_extended_id=False, is_fd=fd, bitrate_switch=fd,
+    data=data, timestamp=timestamp)``: the same slots set directly (a test compares them), as
+    the keyword constructor costs more than packing the frame, 12 of them per arm cycle."""
+    m = _new_message(can.Message)
+    m.timestamp = timestamp
+    m.arbitration_id = aid
+    m.is_extended_id = False
+    m.is_remote_frame = False
+    m.is_error_frame = False
+    m.channel = None
+    m.is_fd = fd
+    m.is_rx = True
+    m.bitrate_switch = fd
+    m.error_state_indicator = False
+    m.data = bytearray(data)
+    m.dlc = len(m.data)
+    return m
+
+
 class EmulatedJoint:
     """One drive and its joint: physics, firmware, feedback schedule and an event log."""
 
@@ -152,14 +175,7 @@ class EmulatedJoint:
 
     def _queue(self, now: int, packer: FramePacker, *values: float, fd: bool = False) -> None:
         aid = packer.frame_id
-        msg = can.Message(
-            arbitration_id=aid,
-            is_extended_id=False,
-            is_fd=fd,
-            bitrate_switch=fd,
-            data=packer.pack(*values),
-            timestamp=now / self.substep_hz,
-        )
+        msg = frame(aid, packer.pack(*values), now / self.substep_hz, fd)
         self.outbox.append((now, aid, msg))
 
     def queue_feedback(self, now: int) -> None:

@@ -146,6 +146,9 @@ class _Sampler:
         self.rows: dict[int, list[tuple[float, ...]]] = {n: [] for n in nodes}
 
     def sample(self, t: float, loop: ControlLoop, emu: EmulatorNode) -> None:
+        if emu.arm is not None:
+            self._sample_arm(t, loop, emu)
+            return
         self.t.append(t)
         fb = loop.table.joints
         cmd = loop.last_cmd
@@ -164,6 +167,33 @@ class _Sampler:
                     cmd[n],
                     j.temperature,
                     j.hand_torque,
+                    float(j.drive.state),
+                )
+            )
+
+    def _sample_arm(self, t: float, loop: ControlLoop, emu: EmulatorNode) -> None:
+        """The same row from an arm's state arrays, read once per cycle for all joints (the
+        values its joints' properties give: ``ArmPhysics.trace_lists``)."""
+        self.t.append(t)
+        fb = loop.table.joints
+        cmd = loop.last_cmd
+        q, qd, cur, temp, hand = emu.arm.trace_lists()  # type: ignore[union-attr]
+        joint = emu.joint
+        for n, r in self.rows.items():
+            j = joint(n)
+            k = j.physics.k  # type: ignore[union-attr]
+            f = fb[n]
+            r.append(
+                (
+                    q[k],
+                    qd[k],
+                    f.q,
+                    f.qd,
+                    f.current,
+                    cur[k],
+                    cmd[n],
+                    temp[k],
+                    hand[k],
                     float(j.drive.state),
                 )
             )
