@@ -205,6 +205,22 @@ def test_hall_noise_in_blocks_is_the_joints_own_stream() -> None:
     assert np.array_equal(other, np.random.default_rng(3 * 1000 + 4 + 1).standard_normal(10))
 
 
+def test_hall_noise_of_all_joints_is_each_joints_stream_times_its_sigma() -> None:
+    """The (sub-steps, joints) noise block of every chunk: joint k's own stream, cut where it
+    is cut, times its σ, bit for bit; a joint with σ = 0 gets zeros and draws nothing."""
+    from firmware_py.emulator.arm import NOISE_BLOCK, ArmPhysics
+
+    ph = ArmPhysics(load_arm("jitri5"), 10000.0, seed=3)
+    ph.hall_sigma[3] = 0.0
+    sizes = [10, 7, 1, NOISE_BLOCK, 10, 3 * NOISE_BLOCK + 5, 10]
+    got = np.concatenate([ph._hall_noise(n).copy() for n in sizes])
+    for k in range(6):
+        s = ph.hall_sigma[k]
+        ref = np.random.default_rng(3 * 1000 + k + 1).standard_normal(sum(sizes)) * s
+        assert np.array_equal(got[:, k], ref if s > 0 else np.zeros(sum(sizes)))
+    assert len(ph._noise_buf[3]) == 0
+
+
 def test_lockstep_copies_frame_payloads_as_the_generic_deepcopy_does() -> None:
     """The direct bytearray copy sim.lockstep registers: equal bytes, a new object, shared
     references kept shared, subclasses (with their attributes) on the generic path."""

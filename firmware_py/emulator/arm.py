@@ -231,6 +231,8 @@ class ArmPhysics:
         # same order, as one draw per chunk: a draw costs more than the numbers it makes)
         self._noise_buf = [np.zeros(0) for _ in range(n)]
         self._noise_pos = [0] * n
+        self._noise_blk = np.zeros((0, n))  # the scaled numbers of every joint (_hall_noise)
+        self._noise_blk_pos = 0
         self.params: list[JointParams] = [j.joint for j in arm.joints]
         P = self.params
         self.ktn = np.array([p.kt_link for p in P])
@@ -482,6 +484,25 @@ class ArmPhysics:
         self._noise_pos[k] = pos + n
         return buf[pos : pos + n]
 
+    def _hall_noise(self, n: int) -> np.ndarray:
+        """(n, joints): each joint's next n noise numbers times its σ (0 where σ is not
+        positive). Served from a block of every joint's scaled numbers: a joint's stream is the
+        same however it is cut (``_standard_normal``), so these are the numbers, and the
+        products, one draw per joint per chunk gives; read only (the kernel reads it)."""
+        blk, pos = self._noise_blk, self._noise_blk_pos
+        if pos + n > len(blk):
+            m = max(NOISE_BLOCK, n)
+            new = np.zeros((m, self.n))
+            for k in range(self.n):
+                s = self.hall_sigma[k]
+                if s > 0:
+                    new[:, k] = self._standard_normal(k, m) * s
+            blk = np.concatenate([blk[pos:], new])
+            pos = 0
+            self._noise_blk = blk
+        self._noise_blk_pos = pos + n
+        return blk[pos : pos + n]
+
     def set_hand(self, k: int, fn: HandFn | None, t0: float) -> None:
         self.hands[k] = fn
         self.hand_t0[k] = t0
@@ -664,11 +685,7 @@ class ArmPhysics:
         S[K.S_ACCIM] = 0.0
         S[K.S_ACCI2] = 0.0
         S[K.S_NSAT] = 0.0
-        noise = np.zeros((n, nj))
-        for k in range(nj):
-            s = self.hall_sigma[k]
-            if s > 0:
-                noise[:, k] = self._standard_normal(k, n) * s
+        noise = self._hall_noise(n)
         key = (
             self.load_on,
             self.ripple_on,
