@@ -624,6 +624,80 @@ def test_a_bus_that_fails_is_a_latched_fault_not_a_crash(setup: tuple) -> None:
     assert loop.bus_down and loop.send_errors - errors >= 50  # a disable setpoint every cycle
 
 
+def _flood(bus: can.BusABC, fid: int, n: int, rng: np.random.Generator) -> None:
+    """``n`` frames on ``fid``: random bytes (on a feedback ID they fail its CRC but one in
+    256 times, a forged frame the plausibility checks judge: the test keeps them out)."""
+    for _ in range(n):
+        data = rng.bytes(8)
+        while frame_crc(fid, data[:-1]) == data[-1]:
+            data = rng.bytes(8)
+        bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+
+@pytest.mark.parametrize("fid", [0x7F0, CODEC.frame_id(FrameKind.ENCODER, 1)])
+def test_a_flood_beyond_the_bus_is_a_latched_bus_fault_not_a_stalled_cycle(
+    setup: tuple, fid: int
+) -> None:
+    """A flood no CAN bus carries (``cangen -g 0`` on a foreign ID; a babbling node on the
+    joint's own feedback ID) held the cycle in an unbounded drain, and nobody was told. Now
+    each cycle drains at most its budget and sends its setpoints; the drain at its budget for
+    stale_cycles + 1 cycles in a row is a BUS_FAULT in that cycle, one line, the drives
+    e-stopped; an operator's clear while the flood lasts trips again before any current;
+    every frame is counted, the cycles that left frames over are reported."""
+    rng = np.random.default_rng(14)
+    with _running(setup) as sim, can.Bus(interface="virtual", channel=sim.channel) as rogue:
+        loop = sim.loop
+        g = loop.drain_guard
+        frames0, sent0, n0 = loop.table.frames, loop.sent, loop.cycle_index
+        flooded = 0
+        while loop.safety.latched is None and loop.cycle_index - n0 < 3 * g.window:
+            _flood(rogue, fid, 2 * g.budget, rng)
+            flooded += 2 * g.budget
+            sim.step()
+            assert loop.table.frames - frames0 == g.budget * (loop.cycle_index - n0)
+        trip = loop.safety.latched
+        assert trip is not None and trip.reason is EStopReason.BUS_FAULT, trip
+        assert "receive overload" in trip.detail and trip.cycle == n0 + g.window
+        assert loop.sent - sent0 >= loop.cycle_index - n0  # a setpoint every cycle
+        assert sum("BUS FAULT" in m for m in loop.messages) == 1
+        for _ in range(g.window):  # the flood goes on: the clear is tripped again at once
+            _flood(rogue, fid, 2 * g.budget, rng)
+            flooded += 2 * g.budget
+            sim.step()
+            if loop.cycle_index == n0 + g.window + 2:
+                loop.operator_clear()
+            assert loop.phase is Phase.ESTOP and loop.last_mode is SetpointMode.DISABLE
+        drive = sim.emulator.joint(1).drive
+        assert drive.state is DriveState.ESTOP and drive.brake
+        assert sum("BUS FAULT" in m for m in loop.messages) == 2  # the episode after the clear
+        assert f"receive drain: budget {g.budget} frames a cycle" in loop.report()
+        assert g.over == loop.cycle_index - n0 and g.episodes == 1
+        sim.run(0.05)  # the flood has stopped: the rest is drained and counted
+        assert g.run == 0
+        bad = loop.table.bad_frames
+        assert (bad["unknown_id"] if fid == 0x7F0 else bad["crc"]) == flooded
+        loop.operator_clear()
+        sim.run(0.05)
+        assert loop.phase is Phase.RUNNING
+
+
+def test_a_bus_full_of_frames_or_a_backlog_is_no_overload(setup: tuple) -> None:
+    """The negative control: as many foreign frames as a 1 Mbit/s bus carries (21 a cycle at
+    1 kHz, the shortest frames) for 0.2 s, then a backlog of twice the budget at once (what a
+    stall leaves): every frame counted, no trip, the drain always catches up."""
+    rng = np.random.default_rng(15)
+    with _running(setup) as sim, can.Bus(interface="virtual", channel=sim.channel) as rogue:
+        loop = sim.loop
+        for _ in range(200):
+            _flood(rogue, 0x7F0, 21, rng)
+            sim.step()
+        _flood(rogue, 0x7F0, 2 * loop.drain_guard.budget, rng)
+        sim.run(0.05)
+        assert loop.safety.latched is None and loop.phase is Phase.RUNNING
+        assert loop.table.bad_frames["unknown_id"] == 200 * 21 + 2 * loop.drain_guard.budget
+        assert 0 < loop.drain_guard.worst < loop.drain_guard.window
+
+
 # --- 7 and 8. nothing lost, every bad input one line -------------------------------------
 def _gravity_csv(path: Path, rows: int = 400) -> Path:
     """A small sample CSV of a joint whose current is gravity plus noise."""
@@ -814,6 +888,24 @@ def test_the_recording_drain_takes_at_most_its_limit_a_cycle() -> None:
         got = [path.drain_stamped(lambda i, d, c: used.append(c), keep, c, 40) for c in (1, 2, 3)]
     assert got == [40, 40, 20] and used == [1] * 40 + [2] * 40 + [3] * 20
     assert seen == [(0x7F0, k.to_bytes(4, "little")) for k in range(100)]
+
+
+def test_the_socketcan_drain_takes_at_most_its_budget_a_cycle() -> None:
+    """The non-recording SocketCAN drain (batches of 32 straight into can_frame buffers) was
+    unbounded; it now stops at its budget, within a batch, and leaves the rest in the socket
+    in order. A datagram socket pair stands in for the CAN socket, as above."""
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    with a, b:
+        for k in range(100):
+            b.send((0x7F0).to_bytes(4, "little") + bytes([8, 0, 0, 0]) + k.to_bytes(8, "little"))
+        path = RawCanPath(a)
+        used: list[tuple[int, int]] = []
+        got = [
+            path.drain(lambda i, d, c: used.append((c, int.from_bytes(d, "little"))), c, 40)
+            for c in (1, 2, 3, 4)
+        ]
+    assert got == [40, 40, 20, 0] and path.frames_in == 100
+    assert used == [(1 + k // 40, k) for k in range(100)]
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])

@@ -14,7 +14,9 @@ every limit the config leaves to its default is printed. Start-up refuses a mode
 leaves the current limit anywhere in the configured position range and velocity limit, prints
 the bus load the configuration implies and refuses one over 100% of a configured bitrate. No
 current flows until every joint has answered; a joint silent for startup_timeout_s (1 s) is a
-fault. A bus fault (interface down, bus-off, error-passive, a full send buffer) latches like an
+fault. A bus fault (interface down, bus-off, error-passive, a full send buffer, or a receive
+overload: each cycle drains at most what the configured bitrate can carry in a cycle × 1.5,
+and a drain at that budget for stale_cycles + 1 cycles in a row is a fault) latches like an
 e-stop: one line on stderr, and the daemon keeps sending disable and e-stop frames until the
 bus is back and the operator clears (`firmware-py estop --clear`, through this daemon's control
 socket; clear frames on the bus never release it).
@@ -23,7 +25,7 @@ Exit status: 0 ran and ramped down (SIGTERM, Ctrl-C, --duration); 1 the bus coul
 opened or the recording failed; 2 bad arguments, config, model or control-socket directory;
 4 ended with the e-stop latched (a trip, an e-stop heard and not cleared, no joint answering):
 a supervisor restarting the daemon should treat 4 as "an operator must look"; 5 ended on a
-bus fault. The control socket is removed on every exit but SIGKILL (the next daemon replaces
+bus fault (a receive overload too). The control socket is removed on every exit but SIGKILL (the next daemon replaces
 a dead one's).
 
 Examples:

@@ -54,14 +54,16 @@ class BusSet:
         self.unrouted = 0  # frames for joints on no bus of this set (sent nowhere)
 
     def recv(self, timeout: float | None = 0.0) -> can.Message | None:
-        """The next waiting frame from any bus; None when every bus is empty. Only a zero
-        timeout is served (the loop drains, it never waits)."""
+        """The next waiting frame from any bus, the buses in turn frame by frame (the loop's
+        drain stops at a budget: a flooded bus must not keep the others' frames out); None
+        when every bus is empty. Only a zero timeout is served (the loop drains, never waits)."""
         n = len(self.buses)
         for _ in range(n):
-            msg = self.buses[self._next].recv(0.0)
+            k = self._next
+            self._next = (k + 1) % n
+            msg = self.buses[k].recv(0.0)
             if msg is not None:
                 return msg
-            self._next = (self._next + 1) % n
         return None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

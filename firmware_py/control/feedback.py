@@ -126,6 +126,7 @@ class FeedbackTable:
     estops: list[EStopEvent] = field(default_factory=list)  # unread; the loop drains it
     bus_errors: list[str] = field(default_factory=list)  # unread faults from error frames
     compiled: bool = True  # the compiled ingest for good feedback frames (False: generic only)
+    drained: int = 0  # frames the last ``drain`` took
 
     def __post_init__(self) -> None:
         self.joints = {n: JointFeedback(n) for n in self.nodes}
@@ -159,17 +160,20 @@ class FeedbackTable:
         recv: Callable[[float], can.Message | None],
         cycle: int,
         seen: Callable[[can.Message], None] | None = None,
+        limit: int = 1 << 62,
     ) -> Exception | None:
-        """``ingest`` every frame ``recv(0.0)`` gives until it gives None, in one loop (the
-        cycle's drain: one call per frame fewer); ``seen`` gets each frame first (a recorder).
-        Returns the receive error that ended it (interface down, socket gone), else None."""
+        """``ingest`` every frame ``recv(0.0)`` gives until it gives None or ``limit`` frames
+        are taken, in one loop (the cycle's drain: one call per frame fewer); ``seen`` gets
+        each frame first (a recorder); ``drained`` says how many. Returns the receive error
+        that ended it (interface down, socket gone), else None."""
         fast, generic = self._fast.get, self.ingest
-        taken = 0
+        taken = frames = 0
         try:
-            while True:
+            while frames < limit:
                 msg = recv(0.0)
                 if msg is None:
                     return None
+                frames += 1
                 if seen is not None:
                     seen(msg)
                 fn = fast(msg.arbitration_id)
@@ -181,10 +185,12 @@ class FeedbackTable:
                     taken += 1
                 else:
                     generic(msg, cycle)
+            return None
         except (can.CanError, OSError) as e:
             return e
         finally:
             self.frames += taken
+            self.drained = frames
 
     def ingest_raw(self, can_id: int, data: bytes, cycle: int) -> None:
         """The same for a frame read raw from SocketCAN: ``can_id`` with its flag bits."""

@@ -17,8 +17,8 @@ import can
 
 from firmware_py.control.config import RobotConfig
 from firmware_py.control.feedback import FeedbackTable
+from firmware_py.control.overload import DrainGuard
 from firmware_py.control.rawcan import (
-    BATCH,
     RawCanPath,
     grow_rcvbuf,
     raw_socket,
@@ -44,9 +44,10 @@ from firmware_py.protocol.enums import ESTOP_SOURCE_CONTROLLER
 ESTOP_REPEAT_S = 0.1  # while latched, the e-stop is re-broadcast this often (drives that reboot)
 CLEAR_FAULT_EVERY_S = 0.05  # while waiting, latched drives are asked to clear this often
 DISABLE_CYCLES = 3  # disable setpoints sent at the end of a ramp-down
-# a recording daemon drains at most this many frames a second's worth per cycle (60 a cycle at
-# 1 kHz): a flood beyond what the drain can take must not stop the cycle; the socket's buffer
-# keeps the rest, and what it cannot hold the kernel counts (said on the error log)
+# a recording daemon drains up to this many frames a second's worth per cycle (60 a cycle at
+# 1 kHz), or the drain's budget if larger (control.overload: every drain is bounded): a flood
+# beyond what the drain can take must not stop the cycle; the socket's buffer keeps the rest,
+# and what it cannot hold the kernel counts (said on the error log)
 RECORD_DRAIN_FPS = 60_000
 # python-can buses whose ``send`` copies (virtual: a deep copy per receiver) or serialises
 # (UDP multicast, SocketCAN) the frame before it returns and keep nothing: the packed layouts
@@ -115,7 +116,13 @@ class ControlLoop:
         self._drop_sock = rsock if rsock is not None and socket_drops(rsock) is not None else None
         self.kernel_drops = 0
         self._drops_every = max(1, round(config.rate_hz))  # looked at once a second
-        self._drain_limit = max(BATCH, round(RECORD_DRAIN_FPS / config.rate_hz))
+        # every drain stops at its budget (control.overload); a recording daemon's budget
+        # holds a flood's worth more, the recording must keep up with it
+        self.drain_guard = DrainGuard.for_config(config)
+        if recorder is not None:
+            g = self.drain_guard
+            g.budget = max(g.budget, round(RECORD_DRAIN_FPS / config.rate_hz))
+        self._budget = self.drain_guard.budget
         self.config = config
         self.source = source
         self.codec = codec or default_codec()
@@ -202,25 +209,60 @@ class ControlLoop:
     def _drain(self, n: int) -> None:
         if self._drop_sock is not None and n % self._drops_every == 0:
             self.check_drops()
+        budget = self._budget
         if self.raw is not None:
             if self._rec_raw is not None:
-                self.raw.drain_stamped(self.table.ingest_raw, self._seen_raw, n, self._drain_limit)
+                got = self.raw.drain_stamped(self.table.ingest_raw, self._seen_raw, n, budget)
             else:
-                self.raw.drain(self.table.ingest_raw, n)
+                got = self.raw.drain(self.table.ingest_raw, n, budget)
             if self.raw.recv_error is not None:  # interface down, socket gone
                 self._bus_fault(f"receive failed: {self.raw.recv_error}")
                 self.raw.recv_error = None
-            return
-        err = self.table.drain(self.bus.recv, n, self._seen)
-        if err is not None:  # interface down, socket gone
-            self._bus_fault(f"receive failed: {err}")
+        else:
+            err = self.table.drain(self.bus.recv, n, self._seen, budget)
+            got = self.table.drained
+            if err is not None:  # interface down, socket gone
+                self._bus_fault(f"receive failed: {err}")
+        g = self.drain_guard
+        if (got >= budget or g.run) and g.note(got):
+            self._overload()
+
+    def _overload(self) -> None:
+        """The drain stopped at its budget for the whole window: a bus fault (the bus is not
+        down: sends work), one line per episode; while the flood lasts an operator's clear
+        trips it again in the next cycle, before any current."""
+        g = self.drain_guard
+        if g.run != g.window and self.safety.latched is not None:
+            return  # this episode's line is out and the latch holds
+        drops = self.receive_drops()
+        self._bus_fault(
+            f"receive overload: the drain stopped at its budget of {g.budget} frames in each "
+            f"of the last {g.run} cycles (a fault at stale_cycles + 1 = {g.window}): more "
+            "frames than the bus can carry, the feedback read may be older than the stale "
+            f"limit ({g.over} cycles left frames over"
+            + ("" if drops is None else f", the kernel dropped {drops} at the socket")
+            + ")",
+            down=False,
+        )
+
+    def receive_drops(self) -> int | None:
+        """Frames the kernel dropped at the daemon's SocketCAN socket (its receive buffer was
+        full), or None on other interfaces."""
+        sock = raw_socket(self.bus)
+        return None if sock is None else socket_drops(sock)
 
     def drain_rest(self) -> int:
-        """At exit: what a recording daemon's socket still holds (the per-cycle limit left it
+        """At exit: what a recording daemon's bus still holds (the per-cycle budget left it
         there under a flood) goes to the recording; returns how many frames."""
-        if self.raw is None or self._rec_raw is None:
+        if self.recorder is None:
             return 0
         total = 0
+        if self.raw is None or self._rec_raw is None:
+            while True:
+                self.table.drain(self.bus.recv, self.cycle_index, self._seen, 1 << 20)
+                total += self.table.drained
+                if self.table.drained < 1 << 20:
+                    return total
         while got := self.raw.drain_stamped(
             self.table.ingest_raw, self._seen_raw, self.cycle_index, 1 << 20
         ):
@@ -456,19 +498,21 @@ class ControlLoop:
             "`firmware-py estop --clear`"
         )
 
-    def _bus_fault(self, detail: str) -> None:
+    def _bus_fault(self, detail: str, down: bool = True) -> None:
         """A bus fault latches like any trip (the e-stop and disable frames keep being sent,
-        and fail, until the bus is back); one line per episode on the error log."""
+        and fail, until the bus is back); one line per episode on the error log. ``down``:
+        sends or receives fail (not so for a receive overload)."""
         if self.bus_down:
             return
-        self.bus_down = True
+        self.bus_down = down
         n = self.cycle_index
         first = self.bus_fault is None
         if first:
             self.bus_fault = detail
         text = (
-            f"cycle {n}: BUS FAULT: {detail}; current off, drives told to stop until the "
-            "bus is back and the operator clears (`firmware-py estop --clear`)"
+            f"cycle {n}: BUS FAULT: {detail}; current off, drives told to stop until "
+            + ("the bus is back and " if down else "")
+            + "the operator clears (`firmware-py estop --clear`)"
         )
         self.messages.append(text)
         if self._err is not None:
@@ -547,6 +591,14 @@ class ControlLoop:
         if self.bus_fault is not None:
             lines.append(
                 f"bus fault: {self.bus_fault}" + (" (still down)" if self.bus_down else "")
+            )
+        g = self.drain_guard
+        if g.over:
+            drops = self.receive_drops() if self._drop_sock is None else None
+            lines.append(
+                f"receive drain: budget {g.budget} frames a cycle, stopped at it in {g.over} "
+                f"cycles (frames left for the next), longest run {g.worst} (a fault at "
+                f"{g.window})" + ("" if drops is None else f", kernel drops {drops}")
             )
         if self._drop_sock is not None:
             self.check_drops()

@@ -77,15 +77,19 @@ class RawCanPath:
         # written into it before each send
         self._out: dict[int, tuple[bytearray, int]] = {}
 
-    def drain(self, use: Callable[[int, bytes, int], None], cycle: int) -> int:
-        """Every waiting frame to ``use(can_id with flags, data, cycle)``; returns how many."""
+    def drain(
+        self, use: Callable[[int, bytes, int], None], cycle: int, limit: int = 1 << 62
+    ) -> int:
+        """Every waiting frame, at most ``limit``, to ``use(can_id with flags, data, cycle)``;
+        returns how many (``limit``: frames may be left in the socket)."""
         recv_into = self.sock.recv_into
         bufs, lens = self.bufs, self.lens
         batch = len(bufs)
         total = 0
         while True:
+            want = batch if limit - total >= batch else limit - total
             got = 0
-            while got < batch:  # fill the batch straight from the socket
+            while got < want:  # fill the batch straight from the socket
                 try:
                     lens[got] = recv_into(bufs[got], CANFD_MTU, socket.MSG_DONTWAIT)
                 except (BlockingIOError, InterruptedError):
@@ -101,7 +105,7 @@ class RawCanPath:
                     n = 0
                 use(int.from_bytes(b[0:4], "little"), bytes(b[8 : 8 + n]), cycle)
             total += got
-            if got < batch:
+            if got < want or total >= limit:  # the socket is empty, or the budget is spent
                 self.frames_in += total
                 return total
 

@@ -52,7 +52,7 @@ class EStopReason(IntEnum):
     SHUTDOWN = 7
     POSITION_LIMIT = 8
     COMMAND_INVALID = 9  # the model gave a non-finite or out-of-range current
-    BUS_FAULT = 10  # interface down, bus-off, error-passive, send buffer full
+    BUS_FAULT = 10  # interface down, bus-off, error-passive, send buffer full, receive overload
     STARTUP_TIMEOUT = 11  # a configured joint never answered
     FEEDBACK_IMPLAUSIBLE = 12  # a position or velocity jump no joint can make
     ENCODER_STUCK = 13  # the position stays frozen while the current would move the joint

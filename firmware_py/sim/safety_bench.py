@@ -38,7 +38,7 @@ from firmware_py.control.loop import ControlLoop
 from firmware_py.control.runner import Runner, RunOptions
 from firmware_py.emulator import HandScript, Push, SpringDrag
 from firmware_py.model import Mode
-from firmware_py.protocol import DriveState, FrameKind, default_codec
+from firmware_py.protocol import DriveState, EStopReason, FrameKind, default_codec
 from firmware_py.sim import vcan_bench
 from firmware_py.sim.experiments import (
     DRAG_DAMPING,
@@ -493,13 +493,19 @@ def faults(runs: int, seconds: float = 2.0) -> dict[str, Any]:
 
 def junk_flood(runs: int) -> dict[str, Any]:
     """A babbling node at ID 0x000 (it wins every arbitration on a real bus), 50 frames a
-    cycle, while an operator's e-stop is sent: cycles until the daemon latched, sub-steps
-    until the drive did. In lock-step every frame arrives (no arbitration): the figure is the
-    software path; on a real bus the drive's watchdog is what stops the joint."""
+    cycle (50,000/s, more than any 1 Mbit/s bus carries), for r % 10 cycles, then an
+    operator's e-stop behind 50 more: which latch came first, and when. The daemon drains at
+    most its budget a cycle (32 at 1 kHz), so the e-stop frame waits behind the backlog, and
+    the drain at its budget for stale_cycles + 1 cycles is a BUS_FAULT (receive overload):
+    either latches the daemon. In lock-step every frame arrives (no arbitration): the figure
+    is the software path; on a real bus the drive's watchdog is what stops the joint."""
     setup = acceptance_setup()
-    daemon, drive = [], []
+    reasons: Counter[str] = Counter()
+    from_flood, from_estop, drive = [], [], []
+    drive_before = 0
     for r in range(runs):
         with _sim(setup) as sim, can.Bus(interface="virtual", channel=sim.channel) as junk:
+            start = sim.loop.cycle_index
             for _ in range(r % 10):
                 for _ in range(50):
                     junk.send(
@@ -512,12 +518,21 @@ def junk_flood(runs: int) -> dict[str, Any]:
             n0, s0 = sim.loop.cycle_index, sim.emulator.substeps
             sim.run(0.05, on_cycle=lambda k, t, loop, emu: loop.safety.latched is not None)
             trip = sim.loop.safety.latched
-            daemon.append(trip.cycle - n0 if trip else math.nan)
+            reasons[trip.reason.name if trip else "none"] += 1
+            from_flood.append(trip.cycle - start if trip else math.nan)
+            if trip is not None and trip.reason is EStopReason.OPERATOR:
+                from_estop.append(trip.cycle - n0)  # the e-stop frame latched it
             at = sim.emulator.joint(1).event_substeps("estop")
-            drive.append(at[0] - s0 if at else math.nan)
+            if at and at[0] < s0:
+                drive_before += 1  # the daemon's BUS_FAULT e-stop latched it first
+            else:
+                drive.append(at[0] - s0 if at else math.nan)
     return {
-        "junk_flood_estop_daemon_cycles": _stats(daemon),
+        "junk_flood_daemon_latch_reasons": dict(reasons),
+        "junk_flood_daemon_cycles_from_flood": _stats(from_flood),
+        "junk_flood_estop_daemon_cycles": _stats(from_estop),
         "junk_flood_estop_drive_substeps": _stats(drive),
+        "junk_flood_drive_latched_before_the_estop_frame": drive_before,
     }
 
 
@@ -560,10 +575,10 @@ def record_flood(seconds: float, fps: float = 30_000.0) -> dict[str, Any]:
         runner.run()
         stop.set()
         th.join()
-        for _ in range(10):
-            loop.cycle(0.0)  # drain what is still queued
+        loop.drain_rest()  # what is still queued (the drain takes its budget a cycle)
         rec.close()
         got = sum(1 for m in can.LogReader(str(path)) if m.arbitration_id == 0x7F0)
+        trip = loop.safety.latched
         bus.shutdown()
         sender.shutdown()
     return {
@@ -572,6 +587,7 @@ def record_flood(seconds: float, fps: float = 30_000.0) -> dict[str, Any]:
         "record_sender_fps": sent / (span[1] - span[0]),
         "record_held": got,
         "record_every_frame": got == sent,
+        "record_daemon_latched": None if trip is None else f"{trip.reason.name}: {trip.detail}",
     }
 
 

@@ -643,6 +643,72 @@ def estop(tmp: Path, runs: int) -> dict[str, Any]:
     }
 
 
+FLOOD_BITRATE = 125_000  # the flood run's configured bitrate: a drain budget of 40 frames
+FLOOD_STALE_CYCLES = 20  # ... and its overload window: stale_cycles + 1 = 21 cycles
+
+
+def flood_overload(tmp: Path, runs: int) -> dict[str, Any]:
+    """A flood no CAN bus carries: cangen -g 0 on the foreign ID 0x7F0 against a daemon
+    configured for 125 kbit/s, so that its drain budget is 40 frames a cycle at 100 Hz (4,000
+    frames/s, less than cangen sends in the guest). No drive: the start-up timeout is long, the
+    drain is what is judged (the drives' e-stop and braking under the flood are the lock-step
+    test's). Per run a fresh daemon: a BUS_FAULT "receive overload", one stderr line, its
+    e-stop frame with reason BUS_FAULT, exit 5 and the socket removed; the exit report counts
+    the cycles that left frames over. Kernel stamps: cangen's start (``time.time()`` just
+    before) → the BUS_FAULT e-stop frame; the daemon's cycles: the run at its budget."""
+    from firmware_py.protocol.control_socket import socket_path
+
+    text = config(tmp, (1,), FLOOD_STALE_CYCLES, startup_timeout_s=600.0).read_text()
+    cfg = tmp / "flood.toml"
+    cfg.write_text(f"bitrate = {FLOOD_BITRATE}\n" + text)
+    to_estop, run_cycles = [], []
+    one_line = exit5 = socket_gone = reported = 0
+    rx = r"BUS FAULT: receive overload: the drain stopped at its budget of (\d+) frames in each "
+    rx += r"of the last (\d+) cycles"
+    with can.Bus(
+        interface="socketcan",
+        channel=CHANNEL,
+        can_filters=[{"can_id": ESTOP_ID, "can_mask": 0x7FF}],  # the kernel keeps the flood out
+    ) as bus:
+        for _ in range(runs):
+            d = Proc(cli("run", "--rt", "--config", str(cfg)))
+            d.wait_for("^running ")
+            t0 = time.time()
+            gen = subprocess.Popen(
+                ["cangen", CHANNEL, "-I", "7F0", "-L", "8", "-D", "i", "-g", "0", "-n", "200000"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            try:
+                fs = frames_after(
+                    bus,
+                    t0,
+                    lambda fs: any(e["reason"] == EStopReason.BUS_FAULT for _, e in estops(fs)),
+                )
+                m = d.wait_for(rx)
+            finally:
+                gen.kill()
+                gen.wait(timeout=HANG_S)
+            t_e = next(t for t, e in estops(fs) if e["reason"] == EStopReason.BUS_FAULT)
+            to_estop.append(_ms(t_e - t0))
+            run_cycles.append(float(m.group(2)))
+            exit5 += d.stop() == 5
+            one_line += d.count("BUS FAULT") == 1
+            reported += d.count(r"receive drain: budget \d+ frames a cycle, stopped at it in") == 1
+            socket_gone += not socket_path("socketcan", CHANNEL, create=False).exists()
+    return {
+        "flood_runs": runs,
+        "flood_budget_frames_per_cycle": float(m.group(1)),
+        "flood_window_cycles": FLOOD_STALE_CYCLES + 1,
+        "flood_cycles_at_budget_at_the_trip": stats(run_cycles),
+        "flood_start_to_bus_fault_estop_ms": stats(to_estop),
+        "flood_one_line": one_line,
+        "flood_exit_5": exit5,
+        "flood_counts_reported": reported,
+        "flood_socket_removed": socket_gone,
+    }
+
+
 SCENARIOS: dict[str, Callable[[Path, int], dict[str, Any]]] = {
     "estop": estop,
     "bus_clear": bus_clear,
@@ -651,6 +717,7 @@ SCENARIOS: dict[str, Callable[[Path, int], dict[str, Any]]] = {
     "feedback_loss": feedback_loss,
     "stuck_encoder": stuck_encoder,
     "startup_timeout": startup_timeout,
+    "flood_overload": flood_overload,
 }
 
 

@@ -267,3 +267,18 @@ def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
     assert any(f.arbitration_id == setpoint and not f.is_rx for f in frames)  # what it sent
     stamps = [f.timestamp for f in frames if f.arbitration_id == 0x7F0]
     assert t0 <= min(stamps) and max(stamps) <= time.time()  # the kernel's receive stamps
+
+
+def test_a_flood_beyond_the_bus_is_a_bus_fault_with_one_line_and_status_5(tmp_path: Path) -> None:
+    """`cangen -g 0` on a foreign ID held the daemon's cycle in an unbounded drain and nobody
+    was told. Over SocketCAN, as separate processes (``vcan_bench.flood_overload``, one run):
+    the drain stops at its budget each cycle; at it for stale_cycles + 1 cycles in a row is a
+    BUS_FAULT, one stderr line, the e-stop frame on the bus, exit 5, the socket removed and
+    the counts in the exit report."""
+    _can_utils_or_skip("cangen")
+    _quiet_bus_or_fail()
+    f = vb.flood_overload(tmp_path, 1)
+    assert f["flood_cycles_at_budget_at_the_trip"]["worst"] == f["flood_window_cycles"], f
+    assert f["flood_budget_frames_per_cycle"] == 40, f  # 1.5 × 125 kbit/s / 47 bits / 100 Hz
+    assert f["flood_one_line"] == f["flood_exit_5"] == f["flood_counts_reported"] == 1, f
+    assert f["flood_socket_removed"] == 1, f
