@@ -25,8 +25,8 @@ Exit status: 0 ran and ramped down (SIGTERM, Ctrl-C, --duration); 1 the bus coul
 opened or the recording failed; 2 bad arguments, config, model or control-socket directory;
 4 ended with the e-stop latched (a trip, an e-stop heard and not cleared, no joint answering):
 a supervisor restarting the daemon should treat 4 as "an operator must look"; 5 ended on a
-bus fault (a receive overload too). The control socket is removed on every exit but SIGKILL (the next daemon replaces
-a dead one's).
+bus fault (a receive overload too). The control socket is removed on every exit but SIGKILL
+(the next daemon replaces a dead one's).
 
 Examples:
   firmware-py run                                   # virtual bus, shipped config and model
