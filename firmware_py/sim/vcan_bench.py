@@ -412,13 +412,19 @@ def daemon_kill(tmp: Path, runs: int) -> dict[str, Any]:
             daemon = start_daemon(cfg)
             watch = _Watchdog(nodes)
             t_run = time.time()  # what the socket holds from before is not judged
-            pre = [m for m in drain(bus, 1.0) if m.timestamp >= t_run]
-            watch.feed(pre)  # the setpoints before the kill
-            st = states(pre)
-            enabled_before += all(st.get(n, [None])[-1] is DriveState.ENABLED for n in nodes)
+            # 1 s of the daemon running, by the frames' stamps: a 1 s wall-clock drain spent
+            # it on the socket's backlog from the daemon's start-up (its full receive buffer)
+            # and saw the last setpoint up to seconds early, or none ("not seen")
+            t_end = t_run + 1.0
+            pre = frames_after(bus, t_run, lambda fs, t=t_end: bool(fs) and fs[-1].timestamp >= t)
+            watch.feed(pre)
             t_kill = watch.t_kill = time.time()
             daemon.stop(signal.SIGKILL)
-            after = frames_after(bus, t_kill, watch, hang_s=WATCHDOG_MS / 1e3 + 10.0)
+            # from t_run on again: the setpoints still queued when the kill came count too
+            seen = frames_after(bus, t_run, watch, hang_s=WATCHDOG_MS / 1e3 + 10.0)
+            st = states([m for m in pre + seen if m.timestamp < t_kill])
+            enabled_before += all(st.get(n, [None])[-1] is DriveState.ENABLED for n in nodes)
+            after = [m for m in seen if m.timestamp >= t_kill]
             for n in nodes:
                 if n in watch.timeout and n in watch.last:
                     bus_ms.append(_ms(watch.timeout[n] - watch.last[n]))

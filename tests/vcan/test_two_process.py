@@ -101,13 +101,34 @@ def test_kill_emulator_daemon_faults_and_estops_within_stale_plus_one_cycles(
     assert rc == 4  # it ended with the e-stop still latched
 
 
+class _HeldFor:
+    """``enough`` for ``vb.frames_after``: every node's drive has reported ESTOP and the bus
+    has been read ``hold_s`` past the last of them (by the frames' stamps: a wall-clock drain
+    spent its time on the socket's backlog at load and saw only the statuses from before)."""
+
+    def __init__(self, nodes: tuple[int, ...], hold_s: float) -> None:
+        self.nodes, self.hold_s = nodes, hold_s
+        self.first: dict[int, float] = {}
+        self.k = 0
+
+    def __call__(self, fs: list[can.Message]) -> bool:
+        for m in fs[self.k :]:
+            for n, st in _states([m]).items():
+                if st[0] is DriveState.ESTOP and n in self.nodes:
+                    self.first.setdefault(n, m.timestamp)
+        self.k = len(fs)
+        return len(self.first) == len(self.nodes) and (
+            fs[-1].timestamp >= max(self.first.values()) + self.hold_s
+        )
+
+
 def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> None:
     _quiet_bus_or_fail()
     nodes = (1, 2)
     emu, out = _emulator(tmp_path, nodes)
     daemon = _daemon(_config(tmp_path, nodes))
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
-        _drain(bus, 0.3)
+        t_e = time.time()
         r = subprocess.run(
             _cli("estop", "--interface", "socketcan", "--channel", CHANNEL), timeout=HANG_S
         )
@@ -116,7 +137,7 @@ def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> Non
         daemon.wait_for("e-stop heard from source 254|E-STOP OPERATOR: operator via control")
         trips = [ln for ln in daemon.lines if "E-STOP" in ln]
         assert all("E-STOP OPERATOR" in ln for ln in trips), trips  # no trip of its own
-        during = _states(_drain(bus, 0.5))  # the socket also holds statuses from before
+        during = _states(vb.frames_after(bus, t_e, _HeldFor(nodes, 0.5)))
         for n in nodes:
             assert DriveState.ESTOP in during[n], during
             latched = during[n][during[n].index(DriveState.ESTOP) :]
@@ -129,8 +150,10 @@ def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> Non
         assert r.returncode == 0
         daemon.wait_for("by the operator", after=before_clear)  # through its socket
         daemon.wait_for("all joints fresh, running", after=before_clear)
-        time.sleep(0.3)
-        resumed = _states(_drain(bus, 0.5))
+        t_r = time.time() + 0.3  # the statuses of 0.5 s from 0.3 s after it runs, by stamp
+        resumed = _states(
+            vb.frames_after(bus, t_r, lambda fs: bool(fs) and fs[-1].timestamp >= t_r + 0.5)
+        )
     assert daemon.stop() == 0
     emu.stop()
     assert all(resumed[n][-1] is DriveState.ENABLED for n in nodes), resumed
