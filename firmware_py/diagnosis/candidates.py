@@ -4,7 +4,8 @@ A candidate is one vocabulary term added to the base model. Linear coefficients 
 all at once, through the block normal equations; here each candidate gets its nonlinear shape
 through the project's one search (``firmware_py.estimation.search``): a Stribeck velocity and
 exponent, a pre-sliding distance, a nonlinear-viscous knee by the fit's SSE, a cogging period
-from the residual's spatial spectrum refined by the SSE, a temperature reference from the data.
+from the residual's spatial spectrum (up to the highest line the data's speeds and rate
+resolve: ``position_periodic``) refined by the SSE, a temperature reference from the data.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_py.diagnosis.position_periodic import highest_searched_line, sample_rate_hz
 from firmware_py.diagnosis.shortfall import Shortfall
 from firmware_py.diagnosis.spectrum import PEAK_RATIO, SpatialSpectrum
 from firmware_py.estimation.search import Searcher
@@ -234,8 +236,14 @@ def _inertia(searcher: Searcher) -> Prepared:
     return Prepared(t, 1, f"q̈ low-passed at {t.hyper['qdd_cutoff_hz']:.3g} Hz")
 
 
+def _resolved_top(searcher: Searcher) -> float:
+    """The highest spatial line worth searching: resolved at the data's speeds and rate."""
+    rate = sample_rate_hz(np.asarray(searcher.full["t"]))
+    return highest_searched_line(np.asarray(searcher.state["qd"]), rate)
+
+
 def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
-    c0, ratio = spectrum.peak()
+    c0, ratio = spectrum.peak(hi=_resolved_top(searcher))
     if not math.isfinite(c0):
         c0 = 2 * spectrum.resolution if math.isfinite(spectrum.resolution) else 10.0
     harmonics = 1
@@ -256,8 +264,9 @@ def _cogging(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
 
 
 def _gear_ripple(searcher: Searcher, spectrum: SpatialSpectrum) -> Prepared:
-    """The load-modulated line: the residual's strongest spatial line, refined by the SSE."""
-    c0, ratio = spectrum.peak()
+    """The load-modulated line: the residual's strongest resolved spatial line, refined by the
+    SSE."""
+    c0, ratio = spectrum.peak(hi=_resolved_top(searcher))
     if not math.isfinite(c0):
         c0 = 2 * spectrum.resolution if math.isfinite(spectrum.resolution) else 10.0
     t = make_term("gear_ripple")

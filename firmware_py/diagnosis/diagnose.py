@@ -35,6 +35,7 @@ from firmware_py.diagnosis.candidates import (
     separating_experiment,
     skip_reason,
 )
+from firmware_py.diagnosis.position_periodic import unconfirmed
 from firmware_py.diagnosis.regimes import regimes
 from firmware_py.diagnosis.result import BaseScore, Candidate, Diagnosis
 from firmware_py.diagnosis.shortfall import UNIT_LOSS_TOLERANCE, Shortfall, fit_shortfall
@@ -282,7 +283,10 @@ def _analyse(
     base_cols = list(range(p0))
     # each candidate fitted with the base, once: the gate and the rich residual both use it
     thetas = [big.unscale(big.fit(base_cols + c), base_cols + c) for c in cols_of]
-    why_nots = [physical(p.term.effect, t[p0:]) for p, t in zip(prepared, thetas, strict=True)]
+    why_nots = [  # a spatial line must also hold where the data can show it (steady, resolved)
+        physical(p.term.effect, t[p0:]) or unconfirmed(p.term, e @ t[p0:], r0, kept)
+        for p, t, e in zip(prepared, thetas, extras, strict=True)
+    ]
     # the residual's whiteness and floor: of the base with every candidate that fits as the
     # effect it is named after (a refused fit would whiten it for the others' gates)
     rich_cols = base_cols + [

@@ -38,7 +38,7 @@ class Candidate:
     err: float  # share of the base residual variance this term explains (in-sample)
     blocks_better: int
     term: Term
-    unphysical: str = ""  # passed the gate, but its fitted sign is not the effect's (why)
+    unphysical: str = ""  # passed the gate, but the fit is not that effect (why)
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -137,9 +137,9 @@ class Diagnosis:
             best = refused[0]
             return (
                 f"; but {best.effect}'s columns would take the held-out RMS down "
-                f"{100 * best.heldout_gain:.0f}% with the wrong sign for it ({best.unphysical}): "
-                f"structure is left that no effect of the vocabulary expresses ({ratio:.2g}× the "
-                "noise floor; see the where-report)"
+                f"{100 * best.heldout_gain:.0f}%, and that fit is not {best.effect} "
+                f"({best.unphysical}): structure is left that no effect of the vocabulary "
+                f"expresses ({ratio:.2g}× the noise floor; see the where-report)"
             )
         if ratio <= 1.5:
             return f", and the model is at the noise ({ratio:.2g}× the floor)"

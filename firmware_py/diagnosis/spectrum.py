@@ -28,12 +28,14 @@ class SpatialSpectrum:
     max_cycles: float  # the highest frequency the bins can show
     span_rad: float
 
-    def search_band(self, lo: float = MIN_CYCLES_PER_REV) -> np.ndarray:
-        return np.flatnonzero(self.cycles_per_rev >= max(lo, 3 * self.resolution))
+    def search_band(self, lo: float = MIN_CYCLES_PER_REV, hi: float = math.inf) -> np.ndarray:
+        c = self.cycles_per_rev
+        return np.flatnonzero((c >= max(lo, 3 * self.resolution)) & (c <= hi))
 
-    def peak(self, lo: float = MIN_CYCLES_PER_REV) -> tuple[float, float]:
-        """(cycles per rev, peak/median power ratio) of the strongest line in the band."""
-        band = self.search_band(lo)
+    def peak(self, lo: float = MIN_CYCLES_PER_REV, hi: float = math.inf) -> tuple[float, float]:
+        """(cycles per rev, peak/median power ratio) of the strongest line in the band (up to
+        ``hi``: the highest line the data's speeds and rate resolve, ``position_periodic``)."""
+        band = self.search_band(lo, hi)
         if len(band) < 3:
             return float("nan"), 0.0
         p = self.power[band]
