@@ -231,6 +231,8 @@ class ArmPhysics:
         # same order, as one draw per chunk: a draw costs more than the numbers it makes)
         self._noise_buf = [np.zeros(0) for _ in range(n)]
         self._noise_pos = [0] * n
+        self._noise_blk = np.zeros((0, n))  # the scaled numbers of every joint (_hall_noise)
+        self._noise_blk_pos = 0
         self.params: list[JointParams] = [j.joint for j in arm.joints]
         P = self.params
         self.ktn = np.array([p.kt_link for p in P])
@@ -259,6 +261,8 @@ class ArmPhysics:
         self._rth = np.array([p.thermal_resistance_K_W for p in P])
         self._cap = np.array([p.heat_capacity_J_K for p in P])
         self._lower = np.tril_indices(n, -1)  # crba fills the upper triangle of M
+        self._flags_key: tuple[bool, ...] = ()
+        self._flags = np.zeros(0, np.int64)
         self.model.armature = np.zeros(n)  # the rotors are the kernel's (N²·Jm per joint)
         # state: the kernel's matrix, one row per quantity (q, qd, ... are views of its rows)
         import firmware_py.emulator.arm_kernel as K
@@ -291,6 +295,8 @@ class ArmPhysics:
         self.hand_torque = np.zeros(n)
         self.hand_peak = np.zeros(n)
         self.obstacles = list(arm.obstacles)
+        # what _obstacle_terms gives without obstacles (read only: the kernel loops over none)
+        self._no_obstacle = (np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0))
         self._obstacle_frames = [self.model.getFrameId(o.link) for o in self.obstacles]
         for o, fid in zip(self.obstacles, self._obstacle_frames, strict=True):
             if fid >= len(self.model.frames):
@@ -478,12 +484,45 @@ class ArmPhysics:
         self._noise_pos[k] = pos + n
         return buf[pos : pos + n]
 
+    def _hall_noise(self, n: int) -> np.ndarray:
+        """(n, joints): each joint's next n noise numbers times its σ (0 where σ is not
+        positive). Served from a block of every joint's scaled numbers: a joint's stream is the
+        same however it is cut (``_standard_normal``), so these are the numbers, and the
+        products, one draw per joint per chunk gives; read only (the kernel reads it)."""
+        blk, pos = self._noise_blk, self._noise_blk_pos
+        if pos + n > len(blk):
+            m = max(NOISE_BLOCK, n)
+            new = np.zeros((m, self.n))
+            for k in range(self.n):
+                s = self.hall_sigma[k]
+                if s > 0:
+                    new[:, k] = self._standard_normal(k, m) * s
+            blk = np.concatenate([blk[pos:], new])
+            pos = 0
+            self._noise_blk = blk
+        self._noise_blk_pos = pos + n
+        return blk[pos : pos + n]
+
     def set_hand(self, k: int, fn: HandFn | None, t0: float) -> None:
         self.hands[k] = fn
         self.hand_t0[k] = t0
         self.hand_peak[k] = 0.0
         if fn is None:
             self.hand_torque[k] = 0.0
+
+    def trace_lists(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
+        """q, q̇, i, temperature and hand torque of every joint as Python floats: what each
+        ``ArmJointView`` gives one at a time (float of the same element), for a per-cycle
+        trace of all joints in five reads."""
+        K = self._K
+        S = self.S
+        return (
+            S[K.S_Q].tolist(),
+            S[K.S_V].tolist(),
+            S[K.S_I].tolist(),
+            self.temperature.tolist(),
+            self.hand_torque.tolist(),
+        )
 
     def take_mean_current(self, k: int) -> float:
         if self.acc_n[k] == 0:
@@ -586,6 +625,8 @@ class ArmPhysics:
         """Per obstacle: the row n·J (depth rate per joint rate), the depth, k and c now."""
         pin = self._pin
         model, data = self.model, self.data
+        if not self.obstacles:  # the common case: the same four empty arrays every chunk
+            return self._no_obstacle
         active = [(o, f) for o, f in zip(self.obstacles, self._obstacle_frames, strict=True)]
         active = [(o, f) for o, f in active if t >= o.t0]
         m = len(active)
@@ -618,8 +659,7 @@ class ArmPhysics:
         """n sub-steps; ``bridge``, ``i_cmd``, ``brake`` are per joint, constant over them."""
         if n <= 0:
             return
-        import firmware_py.emulator.arm_kernel as K
-
+        K = self._K
         pin = self._pin
         model, data = self.model, self.data
         dt = self.dt
@@ -645,25 +685,22 @@ class ArmPhysics:
         S[K.S_ACCIM] = 0.0
         S[K.S_ACCI2] = 0.0
         S[K.S_NSAT] = 0.0
-        noise = np.zeros((n, nj))
-        for k in range(nj):
-            s = self.hall_sigma[k]
-            if s > 0:
-                noise[:, k] = self._standard_normal(k, n) * s
-        flags = np.array(
-            [
-                self.load_on,
-                self.ripple_on,
-                self.lift_on,
-                self.hs_on,
-                self.nv_on,
-                self.curve_on,
-                self.cogging_on,
-                bool(self.comp.any()),
-                self.film_on,
-            ],
-            dtype=np.int64,
+        noise = self._hall_noise(n)
+        key = (
+            self.load_on,
+            self.ripple_on,
+            self.lift_on,
+            self.hs_on,
+            self.nv_on,
+            self.curve_on,
+            self.cogging_on,
+            bool(self.comp.any()),
+            self.film_on,
         )
+        if key != self._flags_key:  # the kernel's switches, made again only when they change
+            self._flags_key = key
+            self._flags = np.array(key, dtype=np.int64)
+        flags = self._flags
         bridge_a = np.asarray(bridge, dtype=np.int64)
         icmd_a = np.asarray(i_cmd, dtype=float)
         brake_a = np.asarray(brake, dtype=np.bool_)
