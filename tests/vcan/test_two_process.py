@@ -150,9 +150,17 @@ def test_estop_tool_stops_every_drive_latched_until_clear(tmp_path: Path) -> Non
         assert r.returncode == 0
         daemon.wait_for("by the operator", after=before_clear)  # through its socket
         daemon.wait_for("all joints fresh, running", after=before_clear)
-        t_r = time.time() + 0.3  # the statuses of 0.5 s from 0.3 s after it runs, by stamp
+        # the statuses from 0.3 s after it runs, by stamp: 0.5 s of them, and at least one of
+        # every drive (a stall of the guest can leave a window without one)
+        t_r = time.time() + 0.3
         resumed = _states(
-            vb.frames_after(bus, t_r, lambda fs: bool(fs) and fs[-1].timestamp >= t_r + 0.5)
+            vb.frames_after(
+                bus,
+                t_r,
+                lambda fs: (
+                    bool(fs) and fs[-1].timestamp >= t_r + 0.5 and set(nodes) <= set(_states(fs))
+                ),
+            )
         )
     assert daemon.stop() == 0
     emu.stop()
