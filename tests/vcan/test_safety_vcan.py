@@ -253,7 +253,8 @@ def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
     )
     assert r.returncode == 0, r.stderr
     time.sleep(0.5)
-    assert daemon.stop() == 0, daemon.lines
+    rc = daemon.stop()
+    assert rc == 0, [ln for ln in daemon.lines if "E-STOP" in ln or "FAULT" in ln]  # what latched
     emu.stop()
     (drops,) = [
         int(m.group(1))
