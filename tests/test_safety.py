@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import random
 import resource
 import shutil
 import socket
@@ -38,7 +39,7 @@ from firmware_py.control.loop import Phase
 from firmware_py.control.rawcan import RawCanPath
 from firmware_py.control.safety import STUCK_S
 from firmware_py.control.validate import check_models
-from firmware_py.emulator import HandScript, Push
+from firmware_py.emulator import EmulatorNode, HandScript, Push, load_scenario
 from firmware_py.fileio import atomic_path, write_atomic
 from firmware_py.model import Mode, ModelFile, ModelFileError
 from firmware_py.protocol import (
@@ -696,6 +697,25 @@ def test_a_bus_full_of_frames_or_a_backlog_is_no_overload(setup: tuple) -> None:
         assert loop.safety.latched is None and loop.phase is Phase.RUNNING
         assert loop.table.bad_frames["unknown_id"] == 200 * 21 + 2 * loop.drain_guard.budget
         assert 0 < loop.drain_guard.worst < loop.drain_guard.window
+
+
+@pytest.mark.parametrize("layout", ["separate", "packed"])
+def test_the_drives_acceptance_filter_lets_in_every_id_they_act_on(layout: str) -> None:
+    """The emulator process filters its socket to ``accepted_ids`` (a real drive's acceptance
+    filter: a flood on another ID held it in its drain past its watchdog). Every 11-bit ID
+    through ``handle``: exactly the IDs outside the filter are ignored, so it loses nothing."""
+    rng = random.Random(3)
+    with can.Bus(interface="virtual", channel="accept-" + layout) as bus:
+        node = EmulatorNode(bus, load_scenario("teo_shoulder"), nodes=[1, 2, 3], layout=layout)
+        ids = node.accepted_ids()
+        ignored = []
+        for fid in range(0x800):
+            before = node.counters["ignored"]
+            data = bytes(rng.randrange(256) for _ in range(8))
+            node.handle(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            if node.counters["ignored"] > before:
+                ignored.append(fid)
+    assert set(ignored) == set(range(0x800)) - ids and len(ids) > 5
 
 
 # --- 7 and 8. nothing lost, every bad input one line -------------------------------------

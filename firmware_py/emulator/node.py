@@ -231,6 +231,18 @@ class EmulatorNode:
             j.drive.on_setpoint(v[f"current_{slot}"], int(v[f"mode_{slot}"]), c, now)
             j.after_input(now)
 
+    def accepted_ids(self) -> set[int]:
+        """The IDs these drives act on: a real drive's CAN acceptance filter lets only these
+        in, so a flood on any other ID never reaches its firmware (``handle`` counts the
+        rest as ignored)."""
+        return {
+            *self._group_ids,
+            *self._setpoint_ids,
+            *self._command_ids,
+            self._estop_id,
+            self._sync_id,
+        }
+
     def drain(self) -> int:
         """Apply every frame waiting on the bus; returns how many."""
         n = 0

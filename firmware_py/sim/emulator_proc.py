@@ -9,6 +9,8 @@ SIGUSR1 injects a fault: every joint's encoder sticks and a hand drags joint 1 0
 at 0.4 rad/s peak (the back-EMF stuck-encoder check's case); SIGUSR2 ends it (the encoders
 work again, the hand lets go), so the bench can repeat it. The report also has the sub-steps of
 every setpoint received per node and the fault's onsets and e-stop arrivals with joint 1's q.
+Its socket lets in only the IDs the drives act on (``EmulatorNode.accepted_ids``), as a real
+drive's CAN acceptance filter does.
 
 usage: python -m firmware_py.sim.emulator_proc CHANNEL NODES FEEDBACK_HZ Q0_RAD OUT_JSON
        [WATCHDOG_MS]
@@ -40,6 +42,11 @@ def main() -> int:
     sc = sc.replace_joint(q_init_rad=float(q0_s))
     bus = can.Bus(interface="socketcan", channel=channel)
     node = EmulatorNode(bus, sc, nodes=nodes)
+    # the drives' acceptance filter, in the kernel: a flood on another ID (cangen on 0x7F0)
+    # must not hold these drives in their drain past their watchdog, as it held no real drive
+    bus.set_filters(
+        [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in node.accepted_ids()]
+    )
     codec = default_codec()
     estop_id = codec.frame_id(FrameKind.ESTOP)
     setpoint_ids = {codec.frame_id(FrameKind.SETPOINT, n): n for n in nodes}
