@@ -1,5 +1,5 @@
 """Inputs of the diagnosis: bus captures decoded with the DBC, the zero-phase acceleration,
-contiguous held-out blocks and the spatial spectrum."""
+held-out folds of contiguous chunks and the spatial spectrum."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from firmware_py.data.capture import read_capture, read_samples
 from firmware_py.data.derivative import acceleration
 from firmware_py.data.samples import DataError
 from firmware_py.diagnosis.spectrum import spatial_spectrum
-from firmware_py.estimation.blocks import block_bounds, block_index
+from firmware_py.estimation.blocks import block_bounds, block_index, held_out_blocks
+from firmware_py.estimation.solver import BlockGram
 from firmware_py.protocol import FrameKind, default_codec
 
 N = 400
@@ -129,6 +130,37 @@ def test_blocks_are_contiguous_and_cover_everything() -> None:
     assert sum(b.stop - b.start for b in bounds) == 1003
     with pytest.raises(ValueError):
         block_bounds(10, 10)
+
+
+def test_folds_are_chunks_spread_over_the_whole_record() -> None:
+    blocks = held_out_blocks(100_003, 10)
+    assert len(blocks) == 40 and blocks.n_folds == 10
+    idx = block_index(100_003, blocks)
+    assert np.all(np.diff(idx) >= 0) and sum(c.stop - c.start for c in blocks) == 100_003
+    for f in range(10):  # every fold holds a chunk in each quarter of the record
+        mids = [(c.start + c.stop) / 2 for c, g in zip(blocks, blocks.fold, strict=True) if g == f]
+        assert [int(4 * m / 100_003) for m in mids] == [0, 1, 2, 3]
+    assert len(blocks.time_blocks()) == 10
+    short = held_out_blocks(500, 10)  # 500 rows: 2 chunks of 25 per fold, not 4 of 12
+    assert len(short) == 20 and min(c.stop - c.start for c in short) >= 20
+
+
+def test_a_fold_is_scored_by_the_fit_on_the_other_folds() -> None:
+    """Held-out SSE of each chunk equals a plain least-squares fit on every row outside its
+    fold, evaluated on the chunk's rows."""
+    rng = np.random.default_rng(5)
+    n = 4000
+    x = np.column_stack([np.ones(n), np.linspace(-1, 1, n) ** 3, rng.standard_normal(n)])
+    y = x @ np.array([0.3, 2.0, -0.5]) + 0.1 * rng.standard_normal(n)
+    blocks = held_out_blocks(n, 5)
+    gram = BlockGram.build(x, y, blocks)
+    got = gram.heldout_sse()
+    fold_of_row = blocks.fold[block_index(n, blocks)]
+    for b, c in enumerate(blocks):
+        train = fold_of_row != blocks.fold[b]
+        theta, *_ = np.linalg.lstsq(x[train], y[train], rcond=None)
+        want = float(np.sum((y[c] - x[c] @ theta) ** 2))
+        assert got[b] == pytest.approx(want, rel=1e-6)
 
 
 def test_spatial_spectrum_finds_a_period_in_cycles_per_revolution() -> None:

@@ -29,6 +29,7 @@ import pytest
 
 from firmware_py.data.samples import read_csv
 from firmware_py.diagnosis.diagnose import diagnose
+from firmware_py.estimation.blocks import CHUNKS_PER_FOLD
 from firmware_py.model.model import JointModel
 
 pytestmark = pytest.mark.slow
@@ -52,16 +53,23 @@ def follow(samples, start, **kw):  # type: ignore[no-untyped-def]
     return steps
 
 
-def test_tx40_arm_verdicts_end_below_the_authors_structure() -> None:
+@pytest.mark.parametrize("chunks_per_fold", [CHUNKS_PER_FOLD, 1])
+def test_tx40_arm_verdicts_end_below_the_authors_structure(chunks_per_fold: int) -> None:
+    """Issue 8's criterion, *below*, under the default held-out folds (chunks spread over the
+    record); and the margin this test was written with (20%; 27% was measured) under the
+    scoring it was measured on, one contiguous block per fold. The folds score the authors'
+    36-column structure better (it no longer extrapolates to the record's ends: 2.82 against
+    3.08 N·m) and the end a little worse (2.32 against 2.26): 18% below there."""
     s = read_csv(TX40_ARM)
-    kw = {"joint": 1, "urdf": TX40_URDF}
+    kw = {"joint": 1, "urdf": TX40_URDF, "chunks_per_fold": chunks_per_fold}
     authors = diagnose(s, AUTHORS, candidates=(), **kw).base.heldout_rms
     steps = follow(s, START, **kw)
     verdicts = [d.verdict for d in steps]
     # what the authors' model lacks: friction rising less than linearly with speed
     assert verdicts == ["inertia", "viscous_sublinear", "none"], steps[-1].summary()
     end = steps[-1].base.heldout_rms
-    assert end < 0.8 * authors, f"{verdicts}: ends at {end:.4g}, authors' structure {authors:.4g}"
+    margin = 0.8 if chunks_per_fold == 1 else 1.0
+    assert end < margin * authors, f"{verdicts}: ends at {end:.4g}, authors' {authors:.4g}"
     film = steps[-1].fitted_base.term("viscous_sublinear")
     assert film is not None and film.coefs[0] > 0 and 0.5 < film.hyper["power"] < 0.95
 

@@ -1,9 +1,9 @@
 """The ladder: every version of a model scored on the same data, and a plot of the error falling.
 
-Each version in the model file's history is refitted on training blocks and scored on held-out
-contiguous time blocks (held-out RMS, fit %), compared with the version before it by ΔBIC on
-the effective sample size, and also scored as stored, without refitting. The plot, ladder.png,
-goes into --out DIR (default runs/compare-<time>/); --no-plot skips it.
+Each version in the model file's history is refitted on training folds and scored on held-out
+folds of time chunks, as diagnose scores (held-out RMS, fit %), compared with the version
+before it by ΔBIC on the effective sample size, and also scored as stored, without refitting.
+The plot, ladder.png, goes into --out DIR (default runs/compare-<time>/); --no-plot skips it.
 
 examples:
   firmware-py compare excite.csv --model model.toml

@@ -1,6 +1,7 @@
 """Compare a model with measurements, see where it fails, and name the missing effect.
 
-The base model is fitted on training blocks and scored on held-out contiguous time blocks; the
+The base model is fitted on training folds and scored on held-out folds (each fold four chunks of
+time spread over the record, so no fold is extrapolated along the experiment's schedule); the
 held-out residual is broken down by regime (speed, position, direction, gravity, temperature,
 acceleration); every vocabulary effect not in the base is tried, ranked by held-out RMS and gated
 on ΔBIC (effective sample size) and a minimum held-out gain. The verdict is the effect to add.
@@ -34,6 +35,7 @@ from firmware_py.data.capture import read_samples
 from firmware_py.data.samples import DataError, naming
 from firmware_py.diagnosis.candidates import VOCABULARY
 from firmware_py.diagnosis.diagnose import diagnose
+from firmware_py.estimation.blocks import CHUNKS_PER_FOLD, DEFAULT_BLOCKS
 from firmware_py.estimation.selection import REST_SPEED
 from firmware_py.model.file import ModelFile, ModelFileError
 
@@ -57,7 +59,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="directory for the report (default runs/diagnose-<time>/); --out alone implies "
         "--plot, the report being all diagnose writes (--report DIR is the same)",
     )
-    p.add_argument("--blocks", type=int, default=10, help="held-out time blocks (default 10)")
+    p.add_argument(
+        "--blocks",
+        type=int,
+        default=DEFAULT_BLOCKS,
+        help=f"held-out folds (default {DEFAULT_BLOCKS})",
+    )
+    p.add_argument(
+        "--chunks-per-fold",
+        type=int,
+        default=CHUNKS_PER_FOLD,
+        metavar="N",
+        help=f"contiguous chunks of time in each fold, dealt round the folds so every fold "
+        f"spans the record (default {CHUNKS_PER_FOLD}); 1 is one contiguous block per fold, "
+        "which extrapolates along an experiment run in order (a speed sweep's last block "
+        "holds its fastest speeds)",
+    )
     p.add_argument(
         "--phase",
         action="append",
@@ -92,6 +109,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.blocks < 2 or args.chunks_per_fold < 1:
+        print(
+            f"firmware-py diagnose: --blocks {args.blocks} --chunks-per-fold "
+            f"{args.chunks_per_fold}: need at least 2 folds of at least 1 chunk",
+            file=sys.stderr,
+        )
+        return 2
     try:
         samples = read_samples(args.data)
         if args.model:
@@ -110,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 velocity_source=args.velocity,
                 phases=args.phase,
                 urdf=args.urdf,
+                chunks_per_fold=args.chunks_per_fold,
             )
         else:
             terms = [t.strip() for t in args.terms.split(",") if t.strip()]
@@ -130,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
                 velocity_source=args.velocity,
                 phases=args.phase,
                 urdf=args.urdf,
+                chunks_per_fold=args.chunks_per_fold,
             )
     except (DataError, ModelFileError, ValueError, OSError, RuntimeError) as e:
         print(f"firmware-py diagnose: {naming(e, args.data)}", file=sys.stderr)

@@ -9,7 +9,7 @@ found by a bounded search.
 
 The report gives every parameter with its standard error, SSE, R², RMS residual, the condition
 number of the regressor, the held-out RMS exactly as `diagnose` and `compare` score it (the
-diagnosis' contiguous time blocks, one code path, so the history and the ladder agree), and a
+diagnosis' held-out folds of time chunks, one code path, so the history and the ladder agree), and a
 plain-words warning when the data cannot separate two terms. --out writes a versioned TOML
 model file that records the data it was fitted on; if the file exists, the joint is replaced
 and a version is appended to its history.
@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"data: {n}")
     print(result.table())
     print(
-        f"held-out RMS ({DEFAULT_BLOCKS} contiguous blocks, as diagnose) = {heldout:.4g} "
+        f"held-out RMS ({DEFAULT_BLOCKS} folds of time chunks, as diagnose) = {heldout:.4g} "
         f"{samples.unit}"
     )
     try:

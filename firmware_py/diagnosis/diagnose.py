@@ -2,16 +2,17 @@
 
 Stages (each a function below):
 1. ``_selections``: the rows in use and the velocity (``firmware_py.estimation.selection``).
-2. ``_score_base``: the base model's structure fitted and scored on held-out contiguous blocks.
+2. ``_score_base``: the base model's structure fitted and scored on held-out folds (chunks of
+   time spread over the session, ``firmware_py.estimation.blocks``).
 3. ``_shape_candidates``: every vocabulary term not in the base, its shape found from the data.
 4. ``_score_candidates``: each candidate added in turn, ranked by held-out RMS and passed or
    not by the one gate (``firmware_py.estimation.gate``): held-out gain and ΔBIC on n_eff.
 5. ``_decide``: the verdict, what is still significant once it is in, and which runners-up
    cannot be told apart from it (with the experiment that would separate them).
 With ``velocity_source="auto"`` stages 2–4 run for the measured q̇ and for q̇ from q on the
-same rows; the one whose *richest* model (base and every candidate) is better on held-out
-blocks is used, so the choice cannot favour one candidate, and a verdict that the other
-velocity would change is reported.
+same rows; the one whose *richest* model (base and every candidate that lowers the held-out
+error on its own) is better on held-out folds is used, so the choice cannot favour one
+candidate, and a verdict that the other velocity would change is reported.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from firmware_py.diagnosis.regimes import regimes
 from firmware_py.diagnosis.result import BaseScore, Candidate, Diagnosis
 from firmware_py.diagnosis.shortfall import UNIT_LOSS_TOLERANCE, Shortfall, fit_shortfall
 from firmware_py.diagnosis.spectrum import SpatialSpectrum, spatial_spectrum
-from firmware_py.estimation.blocks import DEFAULT_BLOCKS, block_bounds
+from firmware_py.estimation.blocks import CHUNKS_PER_FOLD, DEFAULT_BLOCKS, Blocks, held_out_blocks
 from firmware_py.estimation.gate import BIC_THRESHOLD, delta_bic, heldout_gain, passes
 from firmware_py.estimation.noise import effective_samples, noise_floor
 from firmware_py.estimation.search import Searcher
@@ -78,7 +79,7 @@ class _Analysis:
     state: dict[str, np.ndarray]  # every row, with ig
     kept: dict[str, np.ndarray]  # the rows in use
     y: np.ndarray
-    bounds: list[slice]
+    bounds: Blocks
     pred_cv: np.ndarray
     sse0: float
     base_ho: np.ndarray
@@ -93,7 +94,17 @@ class _Analysis:
 
     @property
     def richest_heldout(self) -> float:
-        return float(self.big.heldout_sse().sum())
+        """Held-out SSE of the base with every candidate that lowers the held-out error on its
+        own: one that raises it (a column this data cannot support, e.g. nearly collinear with
+        the base in some fold's training rows) would blow up the joint fit and decide the
+        velocity source by that alone."""
+        helps = [
+            k
+            for c, cols in zip(self.found, self.cols_of, strict=True)
+            if c.heldout_rms < self.base.heldout_rms
+            for k in cols
+        ]
+        return float(self.big.heldout_sse(list(range(self.x0.shape[1])) + helps).sum())
 
     @property
     def verdict(self) -> str:
@@ -129,7 +140,7 @@ def _selections(
 
 
 # --- stage 2 ---------------------------------------------------------------------------------
-def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: list[slice]) -> None:
+def _tune_base(model: JointModel, sel: Selection, y: np.ndarray, bounds: Blocks) -> None:
     """Shape parameters of base terms that have not been fitted yet (zero coefficients); on
     arm data a fresh ``inertia`` becomes the arm's rigid-body row, a fresh ``gravity`` the
     arm's gravity row (in the diagnosis only: a model file keeps single-link gravity)."""
@@ -184,16 +195,19 @@ class _Base:
     x0: np.ndarray
     gram: BlockGram
     state: dict[str, np.ndarray]  # every row, with ig
-    bounds: list[slice]
+    bounds: Blocks
     y: np.ndarray  # the rows in use
     sse0: float
     heldout_blocks: np.ndarray
     pred_cv: np.ndarray
 
 
-def _score_base(given: JointModel, sel: Selection, n_blocks: int) -> _Base:
+Split = tuple[int, int]  # (folds, chunks per fold)
+
+
+def _score_base(given: JointModel, sel: Selection, split: Split) -> _Base:
     y = sel.y[sel.rows]
-    bounds = block_bounds(len(y), n_blocks)
+    bounds = held_out_blocks(len(y), *split)
     model = given.copy()
     _tune_base(model, sel, y, bounds)
     x0, g0, s = fit_structure(model, sel.state, y, sel.rows, bounds)
@@ -217,13 +231,13 @@ def _score_base(given: JointModel, sel: Selection, n_blocks: int) -> _Base:
 def _analyse(
     given: JointModel,
     sel: Selection,
-    n_blocks: int,
+    split: Split,
     candidates: Sequence[str],
     shapes: Sequence[Prepared] | None = None,
 ) -> _Analysis:
     """Stages 2–4. With ``shapes`` (another analysis' candidates), their shape parameters are
     reused instead of searched: the cheap way to score the other velocity source."""
-    b = _score_base(given, sel, n_blocks)
+    b = _score_base(given, sel, split)
     model, base, x0, g0, s, bounds, y = b.model, b.score, b.x0, b.gram, b.state, b.bounds, b.y
     kept = {k: v[sel.rows] for k, v in s.items()}
     n = len(y)
@@ -291,7 +305,7 @@ def _analyse(
     x_all = np.column_stack([x0, *extras]) if extras else x0
     r_rich = y - x_all[:, rich_cols] @ big.unscale(big.fit(rich_cols), rich_cols)
     n_eff = min(effective_samples(r_rich), float(n))
-    floor = noise_floor(r_rich, kept["t"], bounds, speed=kept["qd"])
+    floor = noise_floor(r_rich, kept["t"], bounds.time_blocks(), speed=kept["qd"])
 
     # stage 4: each candidate through the gate
     found: list[Candidate] = []
@@ -314,7 +328,7 @@ def _analyse(
         evidence = (
             f"{prep.term.effect}: held-out RMS {base.heldout_rms:.4g} → {ho_rms:.4g} {sel.unit} "
             f"({100 * gain:+.1f}%), ΔBIC {dbic:.1f} (n_eff {n_eff:.0f}), explains "
-            f"{100 * err:.1f}% of the residual variance, better on {better}/{len(ho)} blocks"
+            f"{100 * err:.1f}% of the residual variance, better on {better}/{len(ho)} chunks"
             f"{shape}{'' if sig else ' — not significant'}"
         )
         found.append(
@@ -470,8 +484,12 @@ def diagnose(
     velocity_source: str = "auto",
     phases: Sequence[str] | None = None,
     urdf: str | Path | None = None,
+    chunks_per_fold: int = CHUNKS_PER_FOLD,
 ) -> Diagnosis:
     """Diagnose one joint's data against the base model (a fitted model, or effect names).
+    Held-out scoring uses ``n_blocks`` folds of ``chunks_per_fold`` chunks of time each (1:
+    one contiguous block per fold, the classic blocked cross-validation, which extrapolates
+    along an experiment run in order; kept to compare with).
     With ``urdf`` (the arm's description; the data holding every joint), ``inertia`` is the
     joint's row of the arm's rigid-body dynamics (``firmware_py.model.arm_regressor``) and
     ``gravity`` its gravity row (``firmware_py.model.arm_terms.ArmGravity``); a model fitted
@@ -480,7 +498,7 @@ def diagnose(
     urdf = urdf or given.urdf or None
     arm = ArmRegressor(urdf) if urdf is not None else None
     sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)
-    runs = _choose(given, sels, n_blocks, candidates)
+    runs = _choose(given, sels, (n_blocks, chunks_per_fold), candidates)
     a = runs[0]
     sel = a.sel
     warnings = [
@@ -583,19 +601,19 @@ def analysis_selection(
     sels = _selections(samples, joint, rest_speed, velocity_source, phases, arm)
     if len(sels) == 1:
         return sels[0]
-    return _choose(m, sels, DEFAULT_BLOCKS, VOCABULARY)[0].sel
+    return _choose(m, sels, (DEFAULT_BLOCKS, CHUNKS_PER_FOLD), VOCABULARY)[0].sel
 
 
 def _choose(
-    given: JointModel, sels: list[Selection], n_blocks: int, candidates: Sequence[str]
+    given: JointModel, sels: list[Selection], split: Split, candidates: Sequence[str]
 ) -> list[_Analysis]:
     """The analysis to use first, then the other velocity's (if any). The second source is
     scored with the first one's candidate shapes; only if its richest model wins is it
     analysed in full."""
-    first = _analyse(given, sels[0], n_blocks, candidates)
+    first = _analyse(given, sels[0], split, candidates)
     if len(sels) == 1:
         return [first]
-    second = _analyse(given, sels[1], n_blocks, candidates, shapes=first.prepared)
+    second = _analyse(given, sels[1], split, candidates, shapes=first.prepared)
     if second.richest_heldout < first.richest_heldout:
-        return [_analyse(given, sels[1], n_blocks, candidates), first]
+        return [_analyse(given, sels[1], split, candidates), first]
     return [first, second]

@@ -178,7 +178,7 @@ class Diagnosis:
             lines.append(
                 "verdict: none — no candidate passes the gate (held-out gain ≥ "
                 f"{100 * MIN_HELDOUT_GAIN:.0f}%, or ≥ {100 * SMALL_HELDOUT_GAIN:.0f}% on "
-                f"{100 * CONSISTENT_BLOCKS:.0f}% of the blocks, and ΔBIC < {BIC_THRESHOLD:g}); "
+                f"{100 * CONSISTENT_BLOCKS:.0f}% of the chunks, and ΔBIC < {BIC_THRESHOLD:g}); "
                 "nothing to add"
                 f"{self._left_over()}"
             )

@@ -1,10 +1,11 @@
 """The one significance gate: is an added term real?
 
 A term is kept only if BOTH hold:
-- its held-out RMS (contiguous time blocks, each predicted by the fit on the others) falls by
-  at least ``MIN_HELDOUT_GAIN``, or by at least ``SMALL_HELDOUT_GAIN`` on nearly every block
-  (``CONSISTENT_BLOCKS``: a small gain must hold across the session, a sign test at p ≈ 0.05
-  for 10 blocks): an effect that only fits the training blocks fails here;
+- its held-out RMS (folds of time chunks, each predicted by the fit on the other folds:
+  ``firmware_py.estimation.blocks``) falls by at least ``MIN_HELDOUT_GAIN``, or by at least
+  ``SMALL_HELDOUT_GAIN`` on nearly every chunk (``CONSISTENT_BLOCKS``: a small gain must hold
+  across the session; a sign test at p < 0.001 for 40 chunks): an effect that only fits the
+  training folds fails here;
 - ΔBIC, computed on the *effective* sample size n_eff (the residual's autocorrelation time
   divides n), is below ``BIC_THRESHOLD``: thousands of autocorrelated 1 kHz rows would make any
   extra column look real on the raw n.

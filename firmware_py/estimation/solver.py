@@ -1,9 +1,10 @@
 """The one least-squares solver: block normal equations, for fitting and held-out scoring.
 
 Every candidate model is the base model plus a few columns, so the costly part, XᵀX over a million
-rows, is done once per block; each model is then a small solve on a sub-matrix. For the fold that
-holds out block b, training is the sum over the other blocks; the held-out SSE of block b follows
-from its own Gram matrix: SSE_b = yᵀy − 2θᵀXᵀy + θᵀXᵀXθ. Columns are scaled to unit RMS first so
+rows, is done once per block (a chunk of time, ``firmware_py.estimation.blocks``); each model is
+then a small solve on a sub-matrix. For the fold that holds out blocks F, training is the sum over
+the blocks of the other folds; the held-out SSE of each block b in F follows from its own Gram
+matrix: SSE_b = yᵀy − 2θᵀXᵀy + θᵀXᵀXθ. Columns are scaled to unit RMS first so
 the small solves stay well conditioned. ``fit`` (one block: the final coefficients and their
 standard errors), ``diagnose`` and ``compare`` all solve through it; ``fit_structure`` handles
 the terms that see the model's own gravity current (``Term.uses_ig``) by refitting in passes.
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from firmware_py.estimation.blocks import folds_of
 from firmware_py.model.model import JointModel
 from firmware_py.model.terms import Gravity, Group
 
@@ -34,6 +36,7 @@ class BlockGram:
     yty: np.ndarray  # (B,)
     counts: np.ndarray  # (B,)
     scale: np.ndarray  # (P,) column RMS over all rows
+    fold: np.ndarray  # (B,) the fold of every block: held out together
 
     @classmethod
     def build(cls, x: np.ndarray, y: np.ndarray, bounds: Sequence[slice]) -> BlockGram:
@@ -57,7 +60,7 @@ class BlockGram:
             xty[b] = xb.T @ yb
             yty[b] = yb @ yb
             counts[b] = len(yb)
-        return cls(gram, xty, yty, counts, scale)
+        return cls(gram, xty, yty, counts, scale, folds_of(bounds))
 
     def extend(
         self, x: np.ndarray, extras: Sequence[np.ndarray], y: np.ndarray, bounds: Sequence[slice]
@@ -84,7 +87,12 @@ class BlockGram:
             gram[b, p:, p:] = eb.T @ eb
             xty[b, p:] = eb.T @ y[sl]
         return BlockGram(
-            gram, xty, self.yty.copy(), self.counts.copy(), np.concatenate([self.scale, sc])
+            gram,
+            xty,
+            self.yty.copy(),
+            self.counts.copy(),
+            np.concatenate([self.scale, sc]),
+            self.fold,
         )
 
     @property
@@ -120,25 +128,29 @@ class BlockGram:
         every = np.ones(len(self.counts), bool)
         return self.sse(self.fit(cols), cols, every)
 
+    def _fold_fits(self, cols: Sequence[int] | None) -> list[np.ndarray]:
+        """Per block, the scaled coefficients of the fit on every other fold."""
+        out: list[np.ndarray] = [np.zeros(0)] * len(self.counts)
+        for f in np.unique(self.fold):
+            held = self.fold == f
+            theta = self.fit(cols, ~held)
+            for b in np.flatnonzero(held):
+                out[b] = theta
+        return out
+
     def heldout_sse(self, cols: Sequence[int] | None = None) -> np.ndarray:
-        """Held-out SSE of every block, each predicted by the fit on all the others."""
+        """Held-out SSE of every block, each predicted by the fit on the other folds."""
         out = np.empty(len(self.counts))
-        for b in range(len(self.counts)):
-            train = np.ones(len(self.counts), bool)
-            train[b] = False
-            theta = self.fit(cols, train)
-            out[b] = self.sse(theta, cols, ~train)
+        for b, theta in enumerate(self._fold_fits(cols)):
+            one = np.zeros(len(self.counts), bool)
+            one[b] = True
+            out[b] = self.sse(theta, cols, one)
         return out
 
     def heldout_thetas(self, cols: Sequence[int] | None = None) -> list[np.ndarray]:
-        """Per-block coefficients (unscaled) of the fit that leaves that block out."""
+        """Per-block coefficients (unscaled) of the fit that leaves that block's fold out."""
         c = np.arange(self.n_cols) if cols is None else np.asarray(cols, int)
-        out = []
-        for b in range(len(self.counts)):
-            train = np.ones(len(self.counts), bool)
-            train[b] = False
-            out.append(self.fit(c, train) / self.scale[c])
-        return out
+        return [theta / self.scale[c] for theta in self._fold_fits(c)]
 
     def unscale(self, theta: np.ndarray, cols: Sequence[int] | None = None) -> np.ndarray:
         c = np.arange(self.n_cols) if cols is None else np.asarray(cols, int)
