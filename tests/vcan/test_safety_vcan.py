@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -39,6 +40,12 @@ BASE = ["--interface", "socketcan", "--channel", CHANNEL]
 
 
 _modes, _frames_after = vb.modes, vb.frames_after
+
+
+def _can_utils_or_skip(tool: str) -> None:
+    """CI installs can-utils; a developer's machine may not have it: a skip that says so."""
+    if shutil.which(tool) is None:
+        pytest.skip(f"can-utils' {tool} not found (apt-get install -y can-utils)")
 
 
 def test_a_clear_frame_on_the_bus_never_releases_the_daemon(tmp_path: Path) -> None:
@@ -231,6 +238,7 @@ def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
     kernel's drop count (SO_MEMINFO) in its report. A 5,000-frame burst from cangen (as fast
     as it sends) overflowed the default buffer and was lost without a word; now every frame
     is in the file, the setpoints the daemon sent too, and the report says 0 drops."""
+    _can_utils_or_skip("cangen")
     _quiet_bus_or_fail()
     emu, _ = _emulator(tmp_path, (1,))
     rec = tmp_path / "burst.blf"
@@ -259,3 +267,18 @@ def test_record_over_socketcan_holds_a_burst_and_says_what_the_kernel_dropped(
     assert any(f.arbitration_id == setpoint and not f.is_rx for f in frames)  # what it sent
     stamps = [f.timestamp for f in frames if f.arbitration_id == 0x7F0]
     assert t0 <= min(stamps) and max(stamps) <= time.time()  # the kernel's receive stamps
+
+
+def test_a_flood_beyond_the_bus_is_a_bus_fault_with_one_line_and_status_5(tmp_path: Path) -> None:
+    """`cangen -g 0` on a foreign ID held the daemon's cycle in an unbounded drain and nobody
+    was told. Over SocketCAN, as separate processes (``vcan_bench.flood_overload``, one run):
+    the drain stops at its budget each cycle; at it for stale_cycles + 1 cycles in a row is a
+    BUS_FAULT, one stderr line, the e-stop frame on the bus, exit 5, the socket removed and
+    the counts in the exit report."""
+    _can_utils_or_skip("cangen")
+    _quiet_bus_or_fail()
+    f = vb.flood_overload(tmp_path, 1)
+    assert f["flood_cycles_at_budget_at_the_trip"]["worst"] == f["flood_window_cycles"], f
+    assert f["flood_budget_frames_per_cycle"] == 40, f  # 1.5 × 125 kbit/s / 47 bits / 100 Hz
+    assert f["flood_one_line"] == f["flood_exit_5"] == f["flood_counts_reported"] == 1, f
+    assert f["flood_socket_removed"] == 1, f
