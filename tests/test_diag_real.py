@@ -109,7 +109,10 @@ def test_arm_data_must_hold_every_joint_of_the_urdf() -> None:
 
 def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
     """The user's loop through the commands: fit with the URDF, add the verdict shaped from
-    the data, refit (the model file names its URDF, so no --urdf again), compare."""
+    the data, refit (the model file names its URDF, so no --urdf again), compare. The error
+    falls under the default held-out folds (18%) and by the margin this test was written with
+    under the scoring that margin was measured on, one block per fold (27%; see the ladder
+    test above)."""
     import json
 
     from firmware_py.cli.main import main
@@ -159,5 +162,10 @@ def test_tx40_arm_add_it_and_watch_the_error_fall(tmp_path: Path) -> None:
     assert rc == 0
     rungs = json.loads(out.read_text())["versions"]
     assert [r["change"] for r in rungs] == ["first", "+viscous_sublinear", "refit"]
-    assert rungs[-1]["heldout_rms"] < 0.8 * rungs[0]["heldout_rms"]
+    assert rungs[-1]["heldout_rms"] < rungs[0]["heldout_rms"]
     assert plot.stat().st_size > 0
+    blocked = tmp_path / "blocked.json"
+    args = ["compare", data, "--model", str(model), "--joint", "1", "--json", str(blocked)]
+    assert main([*args, "--no-plot", "--chunks-per-fold", "1"]) == 0
+    rungs = json.loads(blocked.read_text())["versions"]
+    assert rungs[-1]["heldout_rms"] < 0.8 * rungs[0]["heldout_rms"]

@@ -25,6 +25,7 @@ from firmware_py.cli.conventions import (
 from firmware_py.data.capture import read_samples
 from firmware_py.data.samples import DataError, naming
 from firmware_py.diagnosis.ladder import ladder, ladder_table, plot_ladder
+from firmware_py.estimation.blocks import CHUNKS_PER_FOLD
 from firmware_py.estimation.selection import REST_SPEED
 from firmware_py.model.file import ModelFile, ModelFileError
 
@@ -39,13 +40,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_json_argument(p, "the ladder")
     p.add_argument("--rest-speed", type=float, default=REST_SPEED, help="as for diagnose")
+    p.add_argument(
+        "--chunks-per-fold",
+        type=int,
+        default=CHUNKS_PER_FOLD,
+        metavar="N",
+        help=f"as for diagnose (default {CHUNKS_PER_FOLD}; 1: one contiguous block per fold)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         samples = read_samples(args.data)
         mf = ModelFile.load(args.model)
-        node, rungs, floor = ladder(samples, mf, args.joint, args.rest_speed)
+        if args.chunks_per_fold < 1:
+            raise ValueError(f"--chunks-per-fold {args.chunks_per_fold}: at least 1")
+        node, rungs, floor = ladder(
+            samples, mf, args.joint, args.rest_speed, chunks_per_fold=args.chunks_per_fold
+        )
     except (DataError, ModelFileError, ValueError) as e:
         print(f"firmware-py compare: {naming(e, args.data, args.model)}", file=sys.stderr)
         return 1

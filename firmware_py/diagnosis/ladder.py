@@ -15,6 +15,7 @@ import numpy as np
 
 from firmware_py.data.samples import Samples
 from firmware_py.diagnosis.diagnose import analysis_selection, diagnose
+from firmware_py.estimation.blocks import CHUNKS_PER_FOLD
 from firmware_py.estimation.gate import delta_bic
 from firmware_py.estimation.noise import effective_samples
 from firmware_py.estimation.selection import REST_SPEED
@@ -41,9 +42,14 @@ class Rung:
 
 
 def ladder(
-    samples: Samples, mf: ModelFile, joint: int | None = None, rest_speed: float = REST_SPEED
+    samples: Samples,
+    mf: ModelFile,
+    joint: int | None = None,
+    rest_speed: float = REST_SPEED,
+    chunks_per_fold: int = CHUNKS_PER_FOLD,
 ) -> tuple[int, list[Rung], float]:
-    """(joint, rungs, noise floor) for every version of ``joint`` in the file."""
+    """(joint, rungs, noise floor) for every version of ``joint`` in the file, each scored on
+    held-out folds as ``diagnose`` scores (``chunks_per_fold`` as there)."""
     if joint is None:
         joint = next(iter(mf.joints)) if len(mf.joints) == 1 else None
     if joint is None:
@@ -64,6 +70,7 @@ def ladder(
             candidates=(),
             rest_speed=rest_speed,
             velocity_source=sel.velocity,
+            chunks_per_fold=chunks_per_fold,
         )
         for v in versions
     ]
