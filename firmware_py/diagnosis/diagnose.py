@@ -36,7 +36,11 @@ from firmware_py.diagnosis.candidates import (
     separating_experiment,
     skip_reason,
 )
-from firmware_py.diagnosis.position_periodic import unconfirmed
+from firmware_py.diagnosis.position_periodic import (
+    highest_searched_line,
+    sample_rate_hz,
+    unconfirmed,
+)
 from firmware_py.diagnosis.regimes import regimes
 from firmware_py.diagnosis.result import BaseScore, Candidate, Diagnosis
 from firmware_py.diagnosis.shortfall import UNIT_LOSS_TOLERANCE, Shortfall, fit_shortfall
@@ -532,12 +536,15 @@ def diagnose(
     spec = a.spectrum
     peak = {}
     if spec is not None and len(spec.power) > 3:
-        c_pk, ratio = spec.peak()
+        # the strongest line the cogging search could take: one the data's speeds and rate
+        # resolve (``position_periodic``), not an unresolved fold of transients
+        top = highest_searched_line(a.kept["qd"], sample_rate_hz(a.state["t"]))
+        c_pk, ratio = spec.peak(hi=top)
         peak = {
             "cycles_per_rev": c_pk,
             "ratio": ratio,
             "resolution": spec.resolution,
-            "max_cycles_per_rev": spec.max_cycles,
+            "max_cycles_per_rev": min(spec.max_cycles, top),
         }
     k = a.kept
     return Diagnosis(
