@@ -20,11 +20,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)          ## the hand-guiding demo on the embedded virtual bus
 	$(BIN)/firmware-py demo
 
-test: $(STAMP) lint     ## every test: in-process suite, then the SocketCAN suite in the vcan guest
+# The vcan guest (one CPU, mostly waiting on its slow syscalls) runs beside the in-process suite
+# instead of after it: CI's total stays under its 20 minutes. Its output is kept and printed
+# after the in-process suite's, and either suite failing fails the target.
+test: $(STAMP) lint     ## every test: the in-process suite and, beside it, the SocketCAN suite in the vcan guest
 	$(BIN)/python -m firmware_py.tools.gen_dbc --check
 	$(BIN)/fw-lint dbc/firmware_py.dbc
-	$(BIN)/python -m pytest -q -m "not vcan" -n 2 tests
-	bash .ci/vcan-tests
+	@log=$$(mktemp); bash .ci/vcan-tests > "$$log" 2>&1 & vcan=$$!; \
+	$(BIN)/python -m pytest -q -m "not vcan" -n 2 tests; rc=$$?; \
+	wait $$vcan; vrc=$$?; echo "--- SocketCAN suite (vcan guest), exit $$vrc:"; cat "$$log"; \
+	rm -f "$$log"; test $$rc -eq 0 && test $$vrc -eq 0
 
 check: $(STAMP)         ## the edit-test loop (under a minute): lint and the tests not marked slow or vcan
 	$(BIN)/ruff check .
