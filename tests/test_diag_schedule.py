@@ -4,8 +4,9 @@ A friction experiment as real labs run it (Stribeck-curve measurements): constan
 over one fixed travel, slowest first, each speed both ways. Slow cruises take long and fast ones
 are short, so the fastest speeds all sit in the last few per cent of the record. Scored on one
 contiguous block of time per fold, the last fold is predicted by a fit that never saw those
-speeds, and a true cubic drag, which lives at those speeds, scores as worse than nothing (the
-verdict was ``none`` on main before the folds were dealt as spread chunks).
+speeds: a true cubic drag, which lives at those speeds, is extrapolated there (on this data,
+once added, its model stayed at 1.43× the true noise with one block per fold; on another
+project-external sweep the drag scored −269% held-out and the verdict was ``none``).
 
 The data is made here, with its own code and conventions (nothing from ``firmware_py`` shapes
 it): a prescribed-position joint whose current is what its physics demands; the textbook
