@@ -81,7 +81,7 @@ def held_out_blocks(
     ``MIN_BLOCK_SAMPLES``)."""
     folds = len(block_bounds(n, n_folds))  # the same fold count plain blocks would give
     per = max(1, min(per_fold, n // (MIN_BLOCK_SAMPLES * folds)))
-    chunks = block_bounds(n, folds * per) if per > 1 else block_bounds(n, folds)
+    chunks = block_bounds(n, folds * per)
     fold = np.arange(len(chunks)) % folds
     return Blocks(tuple(chunks), fold, n)
 
